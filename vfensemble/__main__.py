@@ -1,0 +1,3 @@
+from vfensemble.cli import main
+
+main()

@@ -1,0 +1,11 @@
+"""The Typer app: one command per task. Every command module registers itself on `app`."""
+
+from __future__ import annotations
+
+from ._app import app
+
+# Command modules register on import (each owns one command).
+
+
+def main() -> None:
+    app()
