@@ -1,0 +1,62 @@
+"""Taichi initialisation: once per process, quiet, CPU float64 by default (STYLE.md)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from typing import Any
+
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+
+ARCHES = ("cpu", "cuda")
+_state: dict[str, Any] = {}
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Taichi's C++ logger writes to fd 1; keep stdout clean for the user's pipes."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def init(arch: str = "cpu", threads: int | None = None, fast_math: bool = True) -> Any:
+    """Initialise Taichi once; later calls must ask for the same backend.
+
+    `arch` is "cpu" (default, x64 float64) or "cuda" (only when named: probing GPU backends
+    on a machine without one can crash the process). Calling `ti.init` twice would
+    invalidate every compiled kernel, so a second, different request is an error.
+    """
+    want = (arch, threads, fast_math)
+    if "config" in _state:
+        if _state["config"] != want and not (threads is None and arch == _state["config"][0]):
+            raise RuntimeError(
+                f"Taichi already initialised with arch={_state['config'][0]!r}, "
+                f"threads={_state['config'][1]}, fast_math={_state['config'][2]}; "
+                f"cannot switch to {want} in the same process")
+        return _state["ti"]
+    if arch not in ARCHES:
+        raise ValueError(f"arch: expected one of {ARCHES}, got {arch!r}")
+    with _stdout_to_stderr():
+        import taichi as ti
+
+        kwargs: dict[str, Any] = dict(default_fp=ti.f64, fast_math=fast_math,
+                                      log_level=ti.WARN, offline_cache=True)
+        if threads:
+            kwargs["cpu_max_num_threads"] = int(threads)
+        ti.init(arch=ti.cpu if arch == "cpu" else ti.cuda, **kwargs)
+    _state["config"] = want
+    _state["ti"] = ti
+    return ti
+
+
+def initialized() -> tuple[str, int | None, bool] | None:
+    return _state.get("config")
