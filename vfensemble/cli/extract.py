@@ -1,0 +1,89 @@
+"""`vfensemble extract`: high-speed video -> displacement waveforms (issue 4)."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ._app import app, echo, guarded
+
+
+class Anterior(StrEnum):
+    auto = "auto"
+    top = "top"
+    bottom = "bottom"
+    left = "left"
+    right = "right"
+
+
+class LeftFold(StrEnum):
+    image_left = "image-left"
+    image_right = "image-right"
+
+
+class AxisMode(StrEnum):
+    fixed = "fixed"
+    per_frame = "per-frame"
+
+
+def _fractions(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise typer.BadParameter(f"expected comma-separated fractions, got {text!r}") from None
+    if not values or any(not 0.0 <= v <= 1.0 for v in values):
+        raise typer.BadParameter(f"fractions must lie in [0, 1], got {text!r}")
+    return values
+
+
+@app.command()
+def extract(
+    video: Annotated[Path, typer.Argument(
+        help="Video (mp4, avi), image folder (png, tif) or .npy.")],
+    mask: Annotated[Path | None, typer.Option(
+        "--mask", help="Glottis masks (video > 128, PNG folder or .npy) to use instead of "
+        "the segmentation.")] = None,
+    fps: Annotated[float | None, typer.Option(
+        "--fps", help="Capture rate in Hz (else the BAGLS .meta beside the video; the "
+        "container's rate is never used).")] = None,
+    anterior: Annotated[Anterior, typer.Option(
+        "--anterior", help="Image side of the anterior end; auto: the narrower end of the "
+        "opening.")] = Anterior.auto,
+    left_fold: Annotated[LeftFold, typer.Option(
+        "--left-fold", help="Image side of the patient's left fold.")] = LeftFold.image_right,
+    cm_per_px: Annotated[float | None, typer.Option(
+        "--cm-per-px", help="Calibration in cm per pixel.")] = None,
+    glottal_length_cm: Annotated[float | None, typer.Option(
+        "--glottal-length-cm", help="Calibration: the glottal length in cm.")] = None,
+    axis_mode: Annotated[AxisMode, typer.Option(
+        "--axis", help="fixed: one axis through all open frames; per-frame: one per frame, "
+        "closed frames hold the nearest.")] = AxisMode.fixed,
+    positions: Annotated[str, typer.Option(
+        "--positions", help="Probe fractions of the glottal length from the anterior end.")
+    ] = "0.25,0.5,0.75",
+    save_masks: Annotated[bool, typer.Option(
+        "--save-masks", help="Also write masks.npy (frames x height x width, bool).")] = False,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="Output folder [default: <video stem>_extract].")] = None,
+) -> None:
+    """Extract the six fold-edge waveforms and the glottal area from a high-speed video."""
+    fractions = _fractions(positions)
+    with guarded():
+        from ..hsv import extract as run_extract
+        from ..hsv import write_extraction
+
+        result = run_extract(video, mask, fps=fps, anterior=anterior.value,
+                             left_fold=left_fold.value, cm_per_px=cm_per_px,
+                             glottal_length_cm=glottal_length_cm, axis_mode=axis_mode.value,
+                             fractions=fractions)
+        out_dir = out if out is not None else Path(f"{video.stem}_extract")
+        written = write_extraction(result, out_dir, save_masks=save_masks)
+        o = result.meta["orientation"]
+        echo(f"{len(result.masks)} frames at {result.waveform.fs_hz:g} Hz, "
+             f"{result.meta['open_frames']} open; anterior {o['anterior']}, left fold "
+             f"{o['left_fold']}; units {result.waveform.units}")
+        for path in written:
+            echo(str(path))

@@ -1,0 +1,157 @@
+"""`extract(...)`: from a high-speed video to the six displacement waveforms and the glottal
+area (issue 4; MODEL.md section 2; thesis section 5.1).
+
+Pipeline: read frames and capture rate (`video`), take given masks (`masks`) or segment
+(`segment`), fit the glottal axis (`axis`), measure the edges at the probe fractions
+(`displacement`), calibrate. Everything is computed in memory; writing is `output`'s job, so
+a failure anywhere leaves nothing on disk.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import VideoError
+from ..waveform import FOLDS, Waveform, segment_names
+from .axis import AXIS_MODES, Axis, anterior_side, clip_axes, contour_points
+from .displacement import DEFAULT_FRACTIONS, clip_displacements, glottal_area
+from .masks import read_masks
+from .segment import segment_glottis
+from .video import capture_rate, read_frames
+
+
+@dataclass
+class Extraction:
+    """Everything `extract` measured; arrays are per frame."""
+
+    waveform: Waveform  # the six edge signals, signed, right fold positive
+    area: np.ndarray  # (frames,) glottal area in `area_units`
+    area_units: str
+    frames: np.ndarray  # (frames, H, W) float32 grey
+    masks: np.ndarray  # (frames, H, W) bool
+    axes: list[Axis]  # per frame (the same object for every frame in mode "fixed")
+    fractions: tuple[float, ...]
+    edges_px: np.ndarray  # (frames, P, 2) left, right signed distance from the axis, px
+    is_open: np.ndarray  # (frames, P) bool
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def probe_points(self) -> np.ndarray:
+        """Image positions (frames, P, 2 sides, 2) as (x, y) px of the left and right edges."""
+        out = np.zeros(self.edges_px.shape + (2,))
+        for t, ax in enumerate(self.axes):
+            for i, f in enumerate(self.fractions):
+                for side in range(2):
+                    out[t, i, side] = ax.point(f) + self.edges_px[t, i, side] * ax.normal
+        return out
+
+    def contours(self) -> list[np.ndarray]:
+        """Outer contour pixels (N, 2) as (x, y) per frame."""
+        return [contour_points(m) for m in self.masks]
+
+
+def extract(video: str | os.PathLike, mask: str | os.PathLike | None = None, *,
+            fps: float | None = None, anterior: str = "auto", left_fold: str = "image-right",
+            cm_per_px: float | None = None, glottal_length_cm: float | None = None,
+            axis_mode: str = "fixed",
+            fractions: tuple[float, ...] = DEFAULT_FRACTIONS) -> Extraction:
+    """Displacement waveforms of a high-speed video of the glottis.
+
+    `video`: an mp4/avi file, an image folder or a `.npy` array; `mask`: the same kinds (a
+    mask video is thresholded at grey > 128), used instead of the automatic segmentation.
+    `fps` overrides the `.meta` capture rate. `anterior`: top|bottom|left|right|auto;
+    `left_fold`: image-left|image-right (axis module). Calibration by `cm_per_px` or
+    `glottal_length_cm` (the fitted glottal length is that many cm); else pixels.
+    `fractions` of the glottal length from the anterior end (default ventral, medial,
+    dorsal at 25/50/75 %). Raises `VideoError` for unusable input or when no frame shows
+    a glottis.
+    """
+    if cm_per_px is not None and glottal_length_cm is not None:
+        raise VideoError("give --cm-per-px or --glottal-length-cm, not both")
+    for name, value in (("--cm-per-px", cm_per_px), ("--glottal-length-cm", glottal_length_cm)):
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise VideoError(f"{name} must be a positive number, got {value}")
+    if axis_mode not in AXIS_MODES:
+        raise VideoError(f"axis mode must be one of {', '.join(AXIS_MODES)}, got {axis_mode!r}")
+    fractions = tuple(float(f) for f in fractions)
+    if not fractions or any(not 0.0 <= f <= 1.0 for f in fractions):
+        raise VideoError(f"probe fractions must lie in [0, 1], got {fractions}")
+
+    frames = read_frames(video)
+    fs_hz, rate_source = capture_rate(video, fps)
+    if mask is not None:
+        masks = read_masks(mask, frames.shape)
+        segmentation = f"given masks: {mask}"
+    else:
+        masks = segment_glottis(frames)
+        segmentation = ("automatic (classical: darkening region, half-level threshold, "
+                        "3-D connected components)")
+    if not masks.any():
+        raise VideoError(f"{video}: no glottis found in any of the {len(frames)} frames")
+    axes = clip_axes(masks, axis_mode, anterior, left_fold)
+    if axes is None:
+        raise VideoError(f"{video}: no glottis large enough for an axis in any frame")
+
+    left, right, is_open = clip_displacements(masks, axes, fractions)
+    scale, units, calibration = _calibration(axes, cm_per_px, glottal_length_cm)
+    n = len(fractions)
+    names = segment_names(n) if fractions == DEFAULT_FRACTIONS else tuple(
+        f"at{round(100 * f):d}" for f in fractions)
+    channels = [f"{fold}_{seg}" for fold in FOLDS for seg in names]
+    time_ms = np.arange(len(frames)) * (1000.0 / fs_hz)
+    data = np.concatenate([left, right], axis=1) * scale
+    reference = axes[0] if axis_mode == "fixed" else None
+    meta = {
+        "capture_rate_source": rate_source,
+        "frames": int(len(frames)),
+        "frame_size_hw": [int(frames.shape[1]), int(frames.shape[2])],
+        "segmentation": segmentation,
+        "open_frames": int(masks.any(axis=(1, 2)).sum()),
+        "axis": {
+            "method": "total-least-squares line through the glottal contour (thesis 5.1)",
+            "mode": axis_mode,
+            "mode_meaning": ("one axis through the contours of all open frames, held for every "
+                             "frame" if axis_mode == "fixed" else
+                             "one axis per open frame; closed frames hold the nearest one"),
+            **({"angle_deg": reference.angle_deg, "length_px": reference.length_px,
+                "anterior_end_xy_px": reference.anterior.tolist(),
+                "posterior_end_xy_px": reference.posterior.tolist()} if reference else {}),
+        },
+        "orientation": {
+            "anterior": anterior_side(axes[0]),
+            "anterior_option": anterior,
+            "anterior_rule": ("auto: the narrower end of the opening is anterior"
+                              if anterior == "auto" else "given"),
+            "left_fold": left_fold,
+            "sign": "signed distance from the glottal axis: right fold positive, left negative",
+        },
+        "probe_fractions": list(fractions),
+        "probe_names": list(names),
+        "closure": "closed sections: both edges at the contact position, on the axis (0)",
+        "calibration": calibration,
+        "area_units": "cm^2" if units == "cm" else "px^2",
+    }
+    waveform = Waveform(time_ms=time_ms, data=data, channels=channels, fs_hz=fs_hz,
+                        units=units, source=str(Path(video)), meta=meta)
+    return Extraction(waveform=waveform, area=glottal_area(masks) * scale**2,
+                      area_units=meta["area_units"], frames=frames, masks=masks, axes=axes,
+                      fractions=fractions, edges_px=np.stack([left, right], axis=-1),
+                      is_open=is_open, meta=meta)
+
+
+def _calibration(axes: list[Axis], cm_per_px: float | None,
+                 glottal_length_cm: float | None) -> tuple[float, str, dict[str, Any]]:
+    """(scale to output units, units, statement for the sidecar)."""
+    if cm_per_px is not None:
+        return cm_per_px, "cm", {"cm_per_px": cm_per_px, "source": "--cm-per-px"}
+    if glottal_length_cm is not None:
+        length_px = max(a.length_px for a in axes)
+        scale = glottal_length_cm / length_px
+        return scale, "cm", {"cm_per_px": scale, "source": "--glottal-length-cm",
+                             "glottal_length_cm": glottal_length_cm,
+                             "glottal_length_px": length_px}
+    return 1.0, "px", {"cm_per_px": None, "source": "none: displacements in pixels"}

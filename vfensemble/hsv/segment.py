@@ -1,0 +1,73 @@
+"""Classical glottis segmentation (no network weights can be fetched here; issue 4 section 2).
+
+The glottis is the dark region that changes: it is dark when open and covered by bright fold
+tissue when closed. Steps, on the whole clip at once:
+
+1. Remove specular highlights with a grey opening (they flicker and would look like motion).
+2. Region of interest: the "darkening" map, per pixel the temporal median minus the temporal
+   minimum (how much darker than usual a pixel gets), smoothed; its strongest connected
+   region, dilated.
+3. One threshold for the clip, halfway between the glottis' dark level (1st percentile inside
+   the darkening region) and the tissue level (median of the region of interest): the
+   half-intensity level is where a blurred dark/bright step has its edge.
+4. Morphological opening per frame, then connected components in (time, y, x): the component
+   with the most darkening is the glottis, so a posterior gap that never closes stays linked
+   to the opening glottis through the frames, while dark corners elsewhere are dropped.
+5. Holes filled per frame. A frame with no pixels left is a closed glottis, not a failure.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy import ndimage as ndi
+
+SPECULAR_PX = 7  # grey-opening diameter: wider than highlights, narrower than the glottis
+ROI_FRACTION = 0.3  # darkening above this fraction of its maximum seeds the region of interest
+ROI_MARGIN_PX = 8  # the glottis at its widest may reach beyond the region that darkens most
+MIN_AREA_PX = 8  # smaller components are noise of the lossy compression
+
+
+def _despeckle(frames: np.ndarray) -> np.ndarray:
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (SPECULAR_PX, SPECULAR_PX))
+    opened = np.stack([cv2.morphologyEx(np.ascontiguousarray(f, dtype=np.float32),
+                                        cv2.MORPH_OPEN, kernel) for f in frames])
+    return ndi.gaussian_filter(opened, (0, 1.0, 1.0))
+
+
+def segment_glottis(frames: np.ndarray) -> np.ndarray:
+    """Glottis masks (frames, H, W) bool from grey frames (frames, H, W).
+
+    Returns all-False masks when nothing in the clip darkens (no glottis visible); the
+    caller decides whether that is an error.
+    """
+    frames = np.asarray(frames, dtype=np.float32)
+    n, h, w = frames.shape
+    empty = np.zeros((n, h, w), dtype=bool)
+    if n < 2:
+        return empty  # a single frame shows no change, so no glottis can be told apart
+    smooth = _despeckle(frames)
+    dark = ndi.gaussian_filter(np.median(smooth, axis=0) - smooth.min(axis=0), 2.0)
+    if not np.isfinite(dark).all() or dark.max() <= 0:
+        return empty
+    labels, count = ndi.label(dark > ROI_FRACTION * dark.max())
+    strength = ndi.sum(dark, labels, np.arange(1, count + 1))
+    core = labels == (int(np.argmax(strength)) + 1)
+    roi = ndi.binary_dilation(core, iterations=ROI_MARGIN_PX)
+
+    dark_level = np.percentile(smooth[:, core], 1.0)
+    tissue_level = np.median(smooth[:, roi])
+    if tissue_level <= dark_level:
+        return empty
+    threshold = 0.5 * (dark_level + tissue_level)
+
+    volume = (smooth < threshold) & roi[None]
+    volume = np.stack([ndi.binary_opening(v) for v in volume])
+    labels3, count3 = ndi.label(volume)
+    if count3 == 0:
+        return empty
+    score = ndi.sum(np.broadcast_to(dark, volume.shape), labels3, np.arange(1, count3 + 1))
+    glottis = labels3 == (int(np.argmax(score)) + 1)
+    masks = np.stack([ndi.binary_fill_holes(m) for m in glottis])
+    masks[masks.sum(axis=(1, 2)) < MIN_AREA_PX] = False
+    return masks

@@ -1,0 +1,94 @@
+"""`extraction.rrd`: the high-speed frames with the glottis mask, contour, glottal axis and the
+probe points per frame, and the extracted waveforms, on a stored blueprint (issue 4 section 4).
+
+Entity layout (both timelines `time` and `sample` index frames, as in every time series):
+
+- `video/frame` (Image), `video/mask` (SegmentationImage, class 1 = glottis),
+  `video/contour`, `video/axis` (LineStrips2D), `video/probes` (Points2D, left blue, right
+  orange, labelled by probe)
+- `waveforms/edges` (six scalar series), `waveforms/area`
+- `summary` (Markdown: the assumptions)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from ._core import LEFT_RGB, RIGHT_RGB, recording_file, send_markdown, send_series
+
+GLOTTIS_RGBA = (0, 158, 115, 110)  # translucent, so the frame shows through the overlay
+AXIS_RGB = (240, 228, 66)
+# Left fold in cool, right fold in warm Okabe-Ito colours, one per segment.
+LEFT_SHADES = [LEFT_RGB, (86, 180, 233), (0, 158, 115)]
+RIGHT_SHADES = [RIGHT_RGB, (213, 94, 0), (204, 121, 167)]
+
+
+def _series_colors(channels: Sequence[str]) -> list[tuple[int, int, int]]:
+    colors, n_left, n_right = [], 0, 0
+    for c in channels:
+        if c.startswith("left"):
+            colors.append(LEFT_SHADES[n_left % 3])
+            n_left += 1
+        else:
+            colors.append(RIGHT_SHADES[n_right % 3])
+            n_right += 1
+    return colors
+
+
+def extraction_blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin="/video", name="frames"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/waveforms/edges", name="fold edges"),
+                rrb.TimeSeriesView(origin="/waveforms/area", name="glottal area"),
+                rrb.TextDocumentView(origin="/summary", name="assumptions"),
+            ),
+            column_shares=[1, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def write_extraction_recording(path: str | Path, *, time_ms: np.ndarray, frames: np.ndarray,
+                               masks: np.ndarray, contours: Sequence[np.ndarray],
+                               axis_ends: np.ndarray, probes: np.ndarray,
+                               probe_names: Sequence[str], channels: Sequence[str],
+                               data: np.ndarray, units: str, area: np.ndarray, area_units: str,
+                               summary_md: str) -> Path:
+    """Write the recording atomically.
+
+    frames (T, H, W) uint8; masks (T, H, W) bool; contours: T arrays (N, 2) of (x, y) px;
+    axis_ends (T, 2, 2) anterior and posterior end; probes (T, P, 2 sides, 2) edge points;
+    data (T, channels) in `units`; area (T,) in `area_units`.
+    """
+    path = Path(path)
+    with recording_file(path, extraction_blueprint(), recording_name=path.stem) as rec:
+        rec.log("video/mask", rr.AnnotationContext([(0, "background", (0, 0, 0, 0)),
+                                                    (1, "glottis", GLOTTIS_RGBA)]), static=True)
+        labels = [f"{side} {name}" for name in probe_names for side in ("left", "right")]
+        colors = [c for _ in probe_names for c in (LEFT_RGB, RIGHT_RGB)]
+        for k, t in enumerate(np.asarray(time_ms, dtype=np.float64)):
+            rec.set_time("sample", sequence=k)
+            rec.set_time("time", duration=t * 1e-3)
+            rec.log("video/frame", rr.Image(frames[k]))
+            rec.log("video/mask", rr.SegmentationImage(masks[k].astype(np.uint8)))
+            contour = contours[k]
+            rec.log("video/contour", rr.LineStrips2D(
+                [np.vstack([contour, contour[:1]])] if len(contour) else [],
+                colors=[GLOTTIS_RGBA[:3]]))
+            rec.log("video/axis", rr.LineStrips2D([axis_ends[k]], colors=[AXIS_RGB],
+                                                  labels=["anterior → posterior"]))
+            rec.log("video/probes", rr.Points2D(probes[k].reshape(-1, 2), colors=colors,
+                                                labels=labels, radii=1.5))
+        colors = _series_colors(channels)
+        send_series(rec, "waveforms/edges", time_ms, data,
+                    [f"{c} ({units})" for c in channels], colors)
+        send_series(rec, "waveforms/area", time_ms, area, [f"glottal area ({area_units})"])
+        send_markdown(rec, "summary", summary_md)
+    return path
