@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from . import extract as _extract  # noqa: E402,F401
-from ._app import app
-
 # Command modules register on import (each owns one command).
+from . import extract as _extract  # noqa: F401
+from . import simulate as _simulate  # noqa: F401
+from ._app import app
 
 
 def main() -> None:

@@ -1,0 +1,149 @@
+"""`vfensemble simulate`: one parameter set, its signals, summary and recording."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+
+import typer
+
+from ._app import app, echo, fail, guarded
+
+
+class PresetName(str, Enum):
+    two_mass = "two-mass"
+    three_mass = "three-mass"
+    multi_mass = "multi-mass"
+    seven_mass = "seven-mass"
+
+
+class AeroMode(str, Enum):
+    global_ = "global"
+    segment = "segment"
+
+
+class BodyMode(str, Enum):
+    moving = "moving"
+    fixed = "fixed"
+
+
+class Arch(str, Enum):
+    cpu = "cpu"
+    cuda = "cuda"
+
+
+def resolve_params(subject: str | None, params: Path | None, preset: str | None,
+                   q: float | None, aero: str | None, body: str | None = None,
+                   errata: bool = True, collision: str = "k", body_damping: str = "nominal"):
+    """The parameter set named by the mutually exclusive --subject/--params/--preset."""
+    from ..params import apply_q, load_toml, nominal
+    from ..params import preset as make_preset
+    from ..params import subject as make_subject
+
+    given = [x for x in (subject, params, preset) if x is not None]
+    if len(given) > 1:
+        raise fail("give only one of --subject, --params, --preset")
+    if subject is not None:
+        ps = make_subject(subject, errata=errata, collision=collision,
+                          body_damping=body_damping)
+    elif params is not None:
+        ps = load_toml(params)
+    elif preset is not None:
+        ps = make_preset(preset, q=1.0 if q is None else q)
+        q = None  # the preset applied it (thesis eq. 2.18)
+    else:
+        ps = nominal()
+    if q is not None and q != 1.0:
+        ps = apply_q(ps, q_right=q)
+    changes = {}
+    if aero is not None:
+        changes["aero"] = aero
+    if body is not None:
+        changes["body"] = body
+    return ps.replace(**changes) if changes else ps
+
+
+@app.command()
+def simulate(
+    subject: str = typer.Option(None, "--subject", help="Wei (2012) subject H1..U4."),
+    params: Path = typer.Option(None, "--params", help="TOML parameter file."),
+    preset: PresetName = typer.Option(None, "--preset", help="A classic model."),
+    q: float = typer.Option(None, "--q", help="Right-fold asymmetry Q (thesis eq. 2.18)."),
+    duration: float = typer.Option(280.0, "--duration", help="Simulated time (ms)."),
+    dt: float = typer.Option(None, "--dt", help="RK4 step (ms); default from the "
+                             "convergence study."),
+    fs: float = typer.Option(2000.0, "--fs", help="Output sample rate (Hz)."),
+    aero: AeroMode = typer.Option(None, "--aero", help="Pressure model (default: the set's)."),
+    body: BodyMode = typer.Option(None, "--body", help="Body masses moving or fixed."),
+    states: bool = typer.Option(False, "--states", help="Also write every mass displacement "
+                                "and the areas, pressure and flow (states.parquet)."),
+    as_printed: bool = typer.Option(False, "--as-printed", help="Wei subjects without the "
+                                    "errata layer."),
+    collision: str = typer.Option("k", "--collision", help="Subject c column: 'k' (× nominal "
+                                  "k, default) or '3k' (× nominal c)."),
+    body_damping: str = typer.Option("nominal", "--body-damping", help="Body ζ2 of subjects: "
+                                     "'nominal' (0.2) or 'printed' (0.4)."),
+    arch: Arch = typer.Option(Arch.cpu, "--arch", help="Taichi backend."),
+    threads: int = typer.Option(None, "--threads", help="CPU threads (default: all)."),
+    out: Path = typer.Option(Path("recordings"), "--out", help="Output folder."),
+) -> None:
+    """Simulate one parameter set; write signals.csv/.parquet, summary.json, simulation.rrd."""
+    with guarded():
+        from ..errors import ParameterError
+
+        if collision not in ("k", "3k"):
+            raise ParameterError(f"--collision: expected 'k' or '3k', got {collision!r}")
+        if body_damping not in ("nominal", "printed"):
+            raise ParameterError(f"--body-damping: expected 'nominal' or 'printed', got "
+                                 f"{body_damping!r}")
+        ps = resolve_params(subject, params, preset.value if preset else None, q,
+                            aero.value if aero else None, body.value if body else None,
+                            errata=not as_printed, collision=collision,
+                            body_damping=body_damping)
+        from ..kernels import init
+        from ..simulate import step_plan
+
+        step_plan(duration, dt if dt is not None else 0.005, fs)  # validate before work
+        init(arch.value, threads)
+        run(ps, out, duration, dt, fs, states)
+
+
+def run(ps, out: Path, duration: float, dt: float | None, fs: float, states: bool) -> None:
+    from ..io import write_atomic, write_json_atomic
+    from ..recording.simulation import write_simulation
+    from ..simulate import simulate as simulate_fn
+    from ..summary import summarize
+    from ..waveform import write_waveform
+
+    res = simulate_fn([ps], duration_ms=duration, dt_ms=dt, fs_hz=fs, states=True, aero=True)
+    summary = summarize(res, 0)
+    out.mkdir(parents=True, exist_ok=True)
+    wf = res.waveform(0, source=f"vfensemble simulate {ps.name}")
+    write_waveform(wf, out, "signals")
+    if states:
+        import pandas as pd
+
+        df = pd.DataFrame(res.states[0], columns=res.state_names)
+        for i, name in enumerate(res.aero_names):
+            df[name] = res.aero[0][:, i]
+        df.insert(0, "time_ms", res.time_ms)
+        write_atomic(out / "states.parquet", lambda p: df.to_parquet(p, index=False))
+    write_json_atomic(out / "summary.json", summary)
+    write_simulation(out / "simulation.rrd", res, 0, title=ps.name)
+    echo(format_summary(ps, summary, out))
+
+
+def format_summary(ps, summary: dict, out: Path) -> str:
+    lines = [f"{ps.name or 'parameter set'}: n={ps.n}, body={ps.body}, aero={ps.aero}, "
+             f"Ps={ps.Ps:g} g/(cm·ms²), dt={summary['dt_ms']:g} ms, "
+             f"{summary['duration_ms']:g} ms at {summary['fs_hz']:g} Hz"]
+    if summary["diverged"]:
+        lines.append(f"DIVERGED at {summary['diverged_at_ms']:.3f} ms")
+    lines.append(f"{'channel':<15} {'f0 (Hz)':>9} {'A0 (cm)':>9} {'p-p (cm)':>9}  sustained")
+    for name, ch in summary["channels"].items():
+        def f(x, fmt):
+            return format(x, fmt) if x is not None else "-"
+        lines.append(f"{name:<15} {f(ch['f0_hz'], '9.2f')} {f(ch['amplitude_cm'], '9.4f')} "
+                     f"{f(ch['peak_to_peak_cm'], '9.4f')}  {'yes' if ch['sustained'] else 'no'}")
+    lines.append(f"wrote {out}/signals.csv, signals.parquet, summary.json, simulation.rrd")
+    return "\n".join(lines)
