@@ -1,5 +1,24 @@
-"""Analysis of edge waveforms: spectra, alignment, cycles, regimes (MODEL.md sections 3-4)."""
+"""Analysis of edge waveforms: spectra, alignment, cycles, regimes (MODEL.md sections 3-4).
 
+Plain functions over numpy arrays shaped (..., samples, channels) or (members, samples,
+channels); `analyze` runs the whole feature table on one Waveform.
+"""
+
+from .alignment import Alignment as Alignment
+from .alignment import align as align
+from .comparison import error_variables as error_variables
+from .cycles import CycleMetrics as CycleMetrics
+from .cycles import cycle_metrics as cycle_metrics
 from .f0 import short_clip_f0 as short_clip_f0
+from .regimes import REGIMES as REGIMES
+from .regimes import Regimes as Regimes
+from .regimes import classify_regimes as classify_regimes
+from .regimes import first_harmonics as first_harmonics
+from .spectra import Harmonics as Harmonics
+from .spectra import amplitude_spectrum as amplitude_spectrum
+from .spectra import interpolate_peak as interpolate_peak
+from .spectra import interpolated_fft as interpolated_fft
 
-__all__ = ["short_clip_f0"]
+__all__ = ["REGIMES", "Alignment", "CycleMetrics", "Harmonics", "Regimes", "align",
+           "amplitude_spectrum", "classify_regimes", "cycle_metrics", "error_variables",
+           "first_harmonics", "interpolate_peak", "interpolated_fft", "short_clip_f0"]
