@@ -13,6 +13,8 @@ tissue when closed. Steps, on the whole clip at once:
 4. Morphological opening per frame, then connected components in (time, y, x): the component
    with the most darkening is the glottis, so a posterior gap that never closes stays linked
    to the opening glottis through the frames, while dark corners elsewhere are dropped.
+   A glottis that closes completely gives one component per cycle: components lying mostly
+   inside the darkening region are kept as well.
 5. Holes filled per frame. A frame with no pixels left is a closed glottis, not a failure.
 """
 
@@ -25,6 +27,7 @@ from scipy import ndimage as ndi
 SPECULAR_PX = 7  # grey-opening diameter: wider than highlights, narrower than the glottis
 ROI_FRACTION = 0.3  # darkening above this fraction of its maximum seeds the region of interest
 ROI_MARGIN_PX = 8  # the glottis at its widest may reach beyond the region that darkens most
+CORE_OVERLAP = 0.5  # components at least this much inside the core are glottis cycles
 MIN_AREA_PX = 8  # smaller components are noise of the lossy compression
 
 
@@ -66,8 +69,14 @@ def segment_glottis(frames: np.ndarray) -> np.ndarray:
     labels3, count3 = ndi.label(volume)
     if count3 == 0:
         return empty
-    score = ndi.sum(np.broadcast_to(dark, volume.shape), labels3, np.arange(1, count3 + 1))
-    glottis = labels3 == (int(np.argmax(score)) + 1)
+    ids = np.arange(1, count3 + 1)
+    score = ndi.sum(np.broadcast_to(dark, volume.shape), labels3, ids)
+    in_core = ndi.mean(np.broadcast_to(core, volume.shape), labels3, ids)
+    # The strongest component is the glottis; a glottis that closes completely splits into
+    # one component per cycle, so every other component lying mostly in the darkening core
+    # is kept too.
+    keep = (ids == ids[np.argmax(score)]) | (in_core >= CORE_OVERLAP)
+    glottis = np.isin(labels3, ids[keep])
     masks = np.stack([ndi.binary_fill_holes(m) for m in glottis])
     masks[masks.sum(axis=(1, 2)) < MIN_AREA_PX] = False
     return masks
