@@ -1,0 +1,351 @@
+"""The classifier of the asymmetry plane (MODEL.md section 5, thesis section 5.3).
+
+Points are (Q_lr, Q_ap) of eqs. 5.11-5.14. The default training set is the 14 thesis
+subjects (Appendix A, errata applied) labeled by subjects.csv's `group`: healthy, nodule,
+polyp, paralysis. A user may add labeled parameter sets or labeled points and refit.
+
+Method: regularized quadratic discriminant analysis (Friedman 1989, "RDA") on
+z = (log Q_lr, log Q_ap). Why this, for 14 points:
+- log Q maps the healthy corner Q = 1 to the origin and makes the factors' ratio scale
+  additive; Q >= 1 always, so the log is defined everywhere on the plane.
+- The classes differ in spread along different axes (paralysis along Q_lr, nodules along
+  Q_ap, healthy tight near the origin), which a shared covariance (LDA) cannot express,
+  but 2-4 points per class cannot estimate a 2×2 covariance alone (polyp has 2 points:
+  a rank-1 scatter). So each class covariance is shrunk half-way (alpha = 0.5, fixed
+  a priori, not tuned on the data) towards the pooled within-class covariance, plus a
+  small ridge (0.01² in log units, about 1 % in Q) that keeps every covariance positive
+  definite.
+- Equal class priors: the thesis cohort is not an epidemiological sample.
+The result is a posterior probability for every class at any point, hence explicit
+regions with boundaries (where the two largest posteriors are equal, `margin` = 0) that
+can be evaluated on any grid. `confidence` is the largest posterior.
+Far from every training point the Gaussian tails decide, so labels there extrapolate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .asymmetry import asymmetry_factors
+from .errors import VfError
+
+#: Class order used whenever these labels occur (stable colours and indices in maps).
+CANONICAL_CLASSES = ("healthy", "nodule", "polyp", "paralysis")
+DEFAULT_ALPHA = 0.5
+DEFAULT_RIDGE = 1e-4  # (0.01 in log Q)²
+
+
+class ClassifierError(VfError, ValueError):
+    """Training points, labels or a points CSV that cannot be used."""
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Per point: label, its class index, confidence (largest posterior) and the margin
+    log p_top - log p_second (0 on a region boundary); probabilities (N, K)."""
+
+    labels: np.ndarray
+    index: np.ndarray
+    confidence: np.ndarray
+    margin: np.ndarray
+    probabilities: np.ndarray
+    classes: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class PlaneGrid:
+    """Classifier evaluated on a regular grid of the plane (cell centres, linear in Q).
+
+    `index[i, j]` is the class index at (q_ap[i], q_lr[j]); `probabilities` (ny, nx, K);
+    `margin` (ny, nx) is 0 on region boundaries (contour it at 0 to draw them)."""
+
+    q_lr: np.ndarray
+    q_ap: np.ndarray
+    index: np.ndarray
+    probabilities: np.ndarray
+    confidence: np.ndarray
+    margin: np.ndarray
+    classes: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class LeaveOneOut:
+    """Leave-one-out result: each training point predicted by a classifier fitted to the
+    others (same alpha, ridge, priors)."""
+
+    accuracy: float
+    predicted: np.ndarray
+    confidence: np.ndarray
+    truth: np.ndarray
+    names: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class PlaneClassifier:
+    """Regularized QDA on (log Q_lr, log Q_ap); build with `PlaneClassifier.fit`."""
+
+    classes: tuple[str, ...]
+    means: np.ndarray  # (K, 2) in log Q
+    covariances: np.ndarray  # (K, 2, 2) in log Q
+    log_priors: np.ndarray  # (K,)
+    alpha: float
+    ridge: float
+    train_q_lr: np.ndarray = field(repr=False)
+    train_q_ap: np.ndarray = field(repr=False)
+    train_labels: np.ndarray = field(repr=False)
+    train_names: tuple[str, ...] = field(repr=False, default=())
+
+    @classmethod
+    def fit(cls, q_lr: Sequence[float] | np.ndarray, q_ap: Sequence[float] | np.ndarray,
+            labels: Sequence[str], *, names: Sequence[str] | None = None,
+            alpha: float = DEFAULT_ALPHA, ridge: float = DEFAULT_RIDGE,
+            classes: Sequence[str] | None = None) -> PlaneClassifier:
+        """Fit to labeled points (Q_lr, Q_ap >= 1, dimensionless)."""
+        z = _log_points(q_lr, q_ap, "training points")
+        labels = np.asarray([str(x) for x in labels], dtype=object)
+        if labels.shape != (len(z),):
+            raise ClassifierError(f"training points: {len(labels)} labels for {len(z)} points")
+        if not 0.0 <= alpha <= 1.0:
+            raise ClassifierError(f"alpha = {alpha!r}: expected 0 <= alpha <= 1")
+        if not ridge > 0.0:
+            raise ClassifierError(f"ridge = {ridge!r}: expected > 0")
+        found = set(labels)
+        if classes is None:
+            classes = [c for c in CANONICAL_CLASSES if c in found]
+            classes += sorted(found - set(CANONICAL_CLASSES))
+        classes = tuple(classes)
+        if len(classes) < 2:
+            raise ClassifierError(f"training points: need at least 2 classes, got "
+                                  f"{list(classes)}")
+        missing = [c for c in classes if c not in found]
+        if missing:
+            raise ClassifierError(f"training points: no point labeled {missing[0]!r}")
+        unknown = sorted(found - set(classes))
+        if unknown:
+            raise ClassifierError(f"training points: label {unknown[0]!r} is not a class")
+        means, scatters, counts = [], [], []
+        for c in classes:
+            zc = z[labels == c]
+            mu = zc.mean(axis=0)
+            d = zc - mu
+            means.append(mu)
+            scatters.append(d.T @ d)
+            counts.append(len(zc))
+        counts = np.array(counts)
+        dof = max(len(z) - len(classes), 1)
+        pooled = np.sum(scatters, axis=0) / dof
+        covs = []
+        for s, nk in zip(scatters, counts, strict=True):
+            # A single point has no scatter: it takes the pooled covariance alone.
+            own = s / (nk - 1) if nk > 1 else pooled
+            covs.append(alpha * own + (1.0 - alpha) * pooled + ridge * np.eye(2))
+        return cls(classes=classes, means=np.array(means), covariances=np.array(covs),
+                   log_priors=np.full(len(classes), -np.log(len(classes))),
+                   alpha=float(alpha), ridge=float(ridge),
+                   train_q_lr=np.exp(z[:, 0]), train_q_ap=np.exp(z[:, 1]),
+                   train_labels=labels,
+                   train_names=tuple(names) if names is not None else
+                   tuple(f"point{i}" for i in range(len(z))))
+
+    # -- evaluation -----------------------------------------------------------------
+
+    def log_posterior(self, q_lr: Any, q_ap: Any) -> np.ndarray:
+        """Normalized log posteriors, shape (*broadcast shape, K)."""
+        z = _log_points(q_lr, q_ap, "points", flatten=False)  # (..., 2)
+        inv = np.linalg.inv(self.covariances)  # (K, 2, 2)
+        _, logdet = np.linalg.slogdet(self.covariances)
+        # Explicit 2×2 quadratic form: 5-10× faster than einsum for 10^6 points.
+        dx = z[..., 0, None] - self.means[:, 0]  # (..., K)
+        dy = z[..., 1, None] - self.means[:, 1]
+        maha = inv[:, 0, 0] * dx * dx + 2.0 * inv[:, 0, 1] * dx * dy + inv[:, 1, 1] * dy * dy
+        logp = -0.5 * (maha + logdet) + self.log_priors - np.log(2.0 * np.pi)
+        return logp - _logsumexp(logp)
+
+    def predict_proba(self, q_lr: Any, q_ap: Any) -> np.ndarray:
+        """Class probabilities (..., K) in the order of `classes`."""
+        return np.exp(self.log_posterior(q_lr, q_ap))
+
+    def predict(self, q_lr: Any, q_ap: Any) -> Prediction:
+        """Labels, confidence (largest posterior) and margin for every point."""
+        logp = self.log_posterior(q_lr, q_ap)
+        top = np.argmax(logp, axis=-1)
+        lp_top = np.take_along_axis(logp, top[..., None], -1)[..., 0]
+        rest = logp.copy()
+        np.put_along_axis(rest, top[..., None], -np.inf, -1)
+        lp_second = rest.max(axis=-1)
+        return Prediction(labels=np.asarray(self.classes, dtype=object)[top], index=top,
+                          confidence=np.exp(lp_top), margin=lp_top - lp_second,
+                          probabilities=np.exp(logp), classes=self.classes)
+
+    def grid(self, q_lr_range: tuple[float, float] = (1.0, 1.8),
+             q_ap_range: tuple[float, float] = (1.0, 2.0),
+             shape: tuple[int, int] = (200, 200)) -> PlaneGrid:
+        """Evaluate on `shape` = (ny, nx) cell centres spanning the ranges (linear in Q)."""
+        ny, nx = shape
+        for name, (lo, hi) in (("q_lr_range", q_lr_range), ("q_ap_range", q_ap_range)):
+            if not (1.0 <= lo < hi and np.isfinite(hi)):
+                raise ClassifierError(f"{name} = {(lo, hi)}: expected 1 <= low < high")
+        if nx < 1 or ny < 1:
+            raise ClassifierError(f"shape = {shape}: expected positive sizes")
+        q_lr = _centres(*q_lr_range, nx)
+        q_ap = _centres(*q_ap_range, ny)
+        pred = self.predict(q_lr[None, :], q_ap[:, None])
+        return PlaneGrid(q_lr=q_lr, q_ap=q_ap, index=pred.index,
+                         probabilities=pred.probabilities, confidence=pred.confidence,
+                         margin=pred.margin, classes=self.classes)
+
+    def refit(self, q_lr: Any, q_ap: Any, labels: Sequence[str],
+              names: Sequence[str] | None = None) -> PlaneClassifier:
+        """A new classifier on this one's training points plus the given ones."""
+        q_lr = np.atleast_1d(np.asarray(q_lr, dtype=np.float64))
+        names = list(names) if names is not None else [
+            f"added{i}" for i in range(q_lr.size)]
+        return PlaneClassifier.fit(
+            np.concatenate([self.train_q_lr, q_lr]),
+            np.concatenate([self.train_q_ap, np.atleast_1d(np.asarray(q_ap, float))]),
+            list(self.train_labels) + [str(x) for x in labels],
+            names=list(self.train_names) + names, alpha=self.alpha, ridge=self.ridge)
+
+    def leave_one_out(self) -> LeaveOneOut:
+        """Leave-one-out accuracy on the training points. A point whose class would be
+        left empty counts as wrong (its class cannot be predicted)."""
+        n = len(self.train_labels)
+        predicted = np.empty(n, dtype=object)
+        confidence = np.zeros(n)
+        for i in range(n):
+            keep = np.arange(n) != i
+            labels = self.train_labels[keep]
+            classes = [c for c in self.classes if c in set(labels)]
+            clf = PlaneClassifier.fit(self.train_q_lr[keep], self.train_q_ap[keep], labels,
+                                      alpha=self.alpha, ridge=self.ridge, classes=classes)
+            p = clf.predict(self.train_q_lr[i:i + 1], self.train_q_ap[i:i + 1])
+            predicted[i] = p.labels[0]
+            confidence[i] = p.confidence[0]
+        acc = float(np.mean(predicted == self.train_labels))
+        return LeaveOneOut(accuracy=acc, predicted=predicted, confidence=confidence,
+                           truth=self.train_labels.copy(), names=self.train_names)
+
+
+# -- training data --------------------------------------------------------------------
+
+
+def subject_points(errata: bool = True) -> tuple[np.ndarray, np.ndarray, list[str], list[str]]:
+    """(Q_lr, Q_ap, labels, names) of the 14 thesis subjects (subjects.csv `group`)."""
+    from .ensemble import Ensemble
+    from .params import read_subjects
+
+    df = read_subjects(errata=errata)
+    q = asymmetry_factors(Ensemble.from_factors(df))
+    return q["Q_lr"], q["Q_ap"], [str(g) for g in df["group"]], [str(s) for s in df.index]
+
+
+def points_of_sets(sets: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
+    """(Q_lr, Q_ap) of parameter sets (any n of the family)."""
+    q = [asymmetry_factors(s) for s in sets]
+    return (np.array([float(x["Q_lr"]) for x in q]),
+            np.array([float(x["Q_ap"]) for x in q]))
+
+
+def read_points_csv(path: str | Path, require_label: bool = False):
+    """A points CSV: columns Q_lr, Q_ap (>= 1), optional `label` (required for training)
+    and `name`. Returns a DataFrame with a `name` column filled in."""
+    import pandas as pd
+
+    path = Path(path)
+    try:
+        df = pd.read_csv(path)
+    except FileNotFoundError:
+        raise ClassifierError(f"{path}: no such file") from None
+    except Exception as exc:  # pandas' parser errors carry the line
+        raise ClassifierError(f"{path}: unreadable CSV ({exc})") from None
+    need = ["Q_lr", "Q_ap"] + (["label"] if require_label else [])
+    for col in need:
+        if col not in df.columns:
+            raise ClassifierError(f"{path}: missing column {col!r}")
+    if df.empty:
+        raise ClassifierError(f"{path}: no rows")
+    for col in ("Q_lr", "Q_ap"):
+        vals = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=np.float64)
+        bad = ~(np.isfinite(vals) & (vals >= 1.0))
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ClassifierError(f"{path}: row {i + 2} column {col!r} = {df[col].iloc[i]!r}"
+                                  f" must be a number >= 1")
+        df[col] = vals
+    if "label" in df.columns:
+        blank = df["label"].isna() | (df["label"].astype(str).str.strip() == "")
+        if require_label and blank.any():
+            i = int(np.argmax(blank.to_numpy()))
+            raise ClassifierError(f"{path}: row {i + 2} column 'label' is empty")
+        df["label"] = df["label"].astype(str).str.strip()
+    if "name" not in df.columns:
+        df["name"] = [f"{path.stem}:{i + 2}" for i in range(len(df))]
+    df["name"] = df["name"].astype(str)
+    return df
+
+
+def default_classifier(extra_sets: Sequence[tuple[Any, str]] = (),
+                       extra_points: Any = None, *, alpha: float = DEFAULT_ALPHA,
+                       ridge: float = DEFAULT_RIDGE) -> PlaneClassifier:
+    """Fitted to the 14 thesis subjects, plus labeled parameter sets `(set, label)` and
+    labeled points (a DataFrame with Q_lr, Q_ap, label[, name], e.g. `read_points_csv`)."""
+    q_lr, q_ap, labels, names = subject_points()
+    q_lr, q_ap = list(q_lr), list(q_ap)
+    if extra_sets:
+        sets = [s for s, _ in extra_sets]
+        a, b = points_of_sets(sets)
+        q_lr += list(a)
+        q_ap += list(b)
+        labels += [str(lab) for _, lab in extra_sets]
+        names += [getattr(s, "name", "") or f"set{i}" for i, s in enumerate(sets)]
+    if extra_points is not None and len(extra_points):
+        q_lr += list(extra_points["Q_lr"])
+        q_ap += list(extra_points["Q_ap"])
+        labels += [str(x) for x in extra_points["label"]]
+        names += [str(x) for x in extra_points["name"]] if "name" in extra_points else [
+            f"point{i}" for i in range(len(extra_points))]
+    return PlaneClassifier.fit(q_lr, q_ap, labels, names=names, alpha=alpha, ridge=ridge)
+
+
+def classify(source: Any, classifier: PlaneClassifier | None = None) -> Prediction:
+    """Classify a ParameterSet, an Ensemble or anything `asymmetry_factors` takes."""
+    clf = classifier if classifier is not None else default_classifier()
+    q = asymmetry_factors(source)
+    return clf.predict(np.atleast_1d(q["Q_lr"]), np.atleast_1d(q["Q_ap"]))
+
+
+# -- helpers --------------------------------------------------------------------------
+
+
+def _log_points(q_lr: Any, q_ap: Any, what: str, flatten: bool = True) -> np.ndarray:
+    a = np.asarray(q_lr, dtype=np.float64)
+    b = np.asarray(q_ap, dtype=np.float64)
+    try:
+        a, b = np.broadcast_arrays(a, b)
+    except ValueError:
+        raise ClassifierError(f"{what}: Q_lr shape {a.shape} and Q_ap shape {b.shape} "
+                              f"do not match") from None
+    for name, x in (("Q_lr", a), ("Q_ap", b)):
+        # Q >= 1 by definition (eq. 5.14); allow rounding just below 1 in typed-in points.
+        bad = ~(np.isfinite(x) & (x > 0.999))
+        if bad.any():
+            idx = tuple(int(i) for i in np.argwhere(bad)[0]) if x.ndim else ()
+            raise ClassifierError(f"{what}: {name}{list(idx) if idx else ''} = {x[idx]!r} "
+                                  f"must be a finite number >= 1")
+    z = np.stack([np.log(np.maximum(a, 1.0)), np.log(np.maximum(b, 1.0))], axis=-1)
+    return z.reshape(-1, 2) if flatten else z
+
+
+def _logsumexp(x: np.ndarray) -> np.ndarray:
+    mx = x.max(axis=-1, keepdims=True)
+    return mx + np.log(np.exp(x - mx).sum(axis=-1, keepdims=True))
+
+
+def _centres(lo: float, hi: float, n: int) -> np.ndarray:
+    edges = np.linspace(lo, hi, n + 1)
+    return 0.5 * (edges[:-1] + edges[1:])
