@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .errors import WaveformError
 from .io import write_atomic, write_json_atomic
 
 FOLDS = ("left", "right")
@@ -78,3 +79,161 @@ def write_waveform(wf: Waveform, out_dir: str | Path, stem: str = "signals", *,
     if sidecar:
         written.append(write_json_atomic(out_dir / f"{stem}.json", wf.sidecar()))
     return written
+
+
+UNITS = ("cm", "mm", "px")
+# Relative tolerance on the time step: CSV stores time_ms with 10 significant digits.
+_DT_RTOL = 1e-4
+
+
+def _fail(path: Path, msg: str) -> WaveformError:
+    return WaveformError(f"{path}: {msg}")
+
+
+def _expected_channels(path: Path, columns: list[str]) -> list[str]:
+    """The channel list implied by the header, or a WaveformError naming the bad column."""
+    data_cols = [c for c in columns if c != "time_ms"]
+    if "time_ms" not in columns:
+        raise _fail(path, "column time_ms, row header: missing column 'time_ms'")
+    dup = sorted({c for c in columns if columns.count(c) > 1})
+    if dup:
+        raise _fail(path, f"column {dup[0]}, row header: duplicated column")
+    if not data_cols:
+        raise _fail(path, "column left_ventral, row header: no signal columns "
+                          "(expected left_*/right_* per segment)")
+    named = any(c.split("_", 1)[-1] in SEGMENTS_3 for c in data_cols)
+    if named:
+        n = 3
+    else:
+        segs = [c.split("_seg", 1)[-1] for c in data_cols if "_seg" in c]
+        n = max((int(s) for s in segs if s.isdigit()), default=0)
+        if n == 3:  # three segments are called ventral/medial/dorsal
+            bad = next(c for c in data_cols if "_seg" in c)
+            raise _fail(path, f"column {bad}, row header: unknown column (three segments "
+                              "are named left_ventral..right_dorsal)")
+    expected = channel_names(n) if n > 0 else []
+    for c in data_cols:
+        if c not in expected:
+            raise _fail(path, f"column {c}, row header: unknown column (expected time_ms and "
+                              f"{', '.join(expected) or 'left_*/right_* channels'})")
+    for c in expected:
+        if c not in data_cols:
+            raise _fail(path, f"column {c}, row header: missing column")
+    return expected
+
+
+def _read_sidecar(path: Path) -> dict[str, Any]:
+    import json
+
+    side = path.with_suffix(".json")
+    if not side.exists():
+        return {}
+    try:
+        meta = json.loads(side.read_text())
+    except (OSError, ValueError) as exc:
+        raise WaveformError(f"{side}: not a readable JSON sidecar ({exc})") from None
+    if not isinstance(meta, dict):
+        raise WaveformError(f"{side}: the sidecar must be a JSON object")
+    return meta
+
+
+def read_waveform(path: str | Path, min_cycles: float = 2.0) -> Waveform:
+    """Read and validate a waveform file (`.csv` or `.parquet`, plus an optional `.json`
+    sidecar beside it with `fs_hz`, `units` (cm, mm or px) and `source`).
+
+    Validation (issue 3 section 5), each failure a `WaveformError` naming file, column and
+    row (rows count data rows from 1, the header excluded): missing or unknown columns,
+    non-numeric, NaN or infinite values, non-monotonic or uneven time (relative tolerance
+    1e-4 on the step), a sidecar `fs_hz` that disagrees with the time column, a constant
+    signal, fewer than `min_cycles` cycles of the fundamental (short-clip f0 estimate of the
+    channel with the largest excursion).
+    """
+    import pandas as pd
+
+    path = Path(path)
+    if not path.exists():
+        raise WaveformError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".csv":
+            df = pd.read_csv(path)
+        elif suffix == ".parquet":
+            df = pd.read_parquet(path)
+        else:
+            raise WaveformError(f"{path}: unknown waveform format '{suffix}' "
+                                "(expected .csv or .parquet)")
+    except WaveformError:
+        raise
+    except Exception as exc:  # pandas/pyarrow raise many types for unreadable files
+        raise WaveformError(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
+    columns = [str(c) for c in df.columns]
+    channels = _expected_channels(path, columns)
+    if len(df) < 4:
+        raise _fail(path, f"column time_ms, row {len(df)}: only {len(df)} rows")
+    arrays = {}
+    for c in ["time_ms"] + channels:
+        raw = df[c]
+        vals = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=np.float64)
+        bad = np.flatnonzero(~np.isfinite(vals))
+        if bad.size:
+            i = int(bad[0])
+            what = raw.iloc[i]
+            kind = ("not a number" if pd.isna(vals[i]) and not _is_nan_literal(what)
+                    else "NaN" if np.isnan(vals[i]) else "infinite")
+            raise _fail(path, f"column {c}, row {i + 1}: {kind} value {what!r}")
+        arrays[c] = vals
+    t = arrays["time_ms"]
+    dt = np.diff(t)
+    nonmono = np.flatnonzero(dt <= 0)
+    if nonmono.size:
+        i = int(nonmono[0]) + 1
+        raise _fail(path, f"column time_ms, row {i + 1}: time not increasing "
+                          f"({t[i - 1]!r} then {t[i]!r})")
+    step = float(np.median(dt))
+    uneven = np.flatnonzero(np.abs(dt - step) > _DT_RTOL * step)
+    if uneven.size:
+        i = int(uneven[0]) + 1
+        raise _fail(path, f"column time_ms, row {i + 1}: uneven time step {dt[i - 1]!r} ms "
+                          f"(median {step!r} ms)")
+    meta = _read_sidecar(path)
+    fs_time = 1000.0 / step
+    fs_hz = float(meta.get("fs_hz", fs_time))
+    if abs(fs_hz - fs_time) > 1e-3 * fs_time:
+        raise WaveformError(f"{path.with_suffix('.json')}: fs_hz = {fs_hz} disagrees with the "
+                            f"time column of {path} ({fs_time:.6g} Hz)")
+    units = str(meta.get("units", "cm"))
+    if units not in UNITS:
+        raise WaveformError(f"{path.with_suffix('.json')}: units {units!r} "
+                            f"(expected one of {', '.join(UNITS)})")
+    data = np.stack([arrays[c] for c in channels], axis=1)
+    ptp = np.ptp(data, axis=0)
+    scale = np.maximum(np.abs(data).max(axis=0), 1e-300)
+    flat = np.flatnonzero(ptp <= 1e-12 * scale)
+    if flat.size:
+        c = channels[int(flat[0])]
+        raise _fail(path, f"column {c}, rows 1-{len(t)}: constant signal ({data[0, flat[0]]!r})")
+    _check_cycles(path, data, channels, fs_hz, min_cycles)
+    extra = {k: v for k, v in meta.items() if k not in ("fs_hz", "units", "source")}
+    return Waveform(time_ms=t, data=data, channels=channels, fs_hz=fs_hz, units=units,
+                    source=str(meta.get("source", str(path))), meta=extra)
+
+
+def _is_nan_literal(v: Any) -> bool:
+    return isinstance(v, float) or (isinstance(v, str) and v.strip().lower() == "nan")
+
+
+def _check_cycles(path: Path, data: np.ndarray, channels: list[str], fs_hz: float,
+                  min_cycles: float) -> None:
+    """Fewer than `min_cycles` periods in the file: a WaveformError naming the channel."""
+    from .analysis.f0 import short_clip_f0
+
+    i = int(np.argmax(np.ptp(data, axis=0)))
+    x = data[:, i]
+    n = x.size
+    # The f0 fit needs only a few cycles: at most the first 512 samples keep it cheap.
+    f0, _ = short_clip_f0(x[: min(n, 512)], fs_hz, fmin_hz=min(50.0, 0.25 * fs_hz),
+                          fmax_hz=0.45 * fs_hz)
+    cycles = f0 * n / fs_hz if np.isfinite(f0) else 0.0
+    if cycles < min_cycles:
+        raise _fail(path, f"column {channels[i]}, rows 1-{n}: fewer than {min_cycles:g} cycles "
+                          f"(f0 ≈ {f0:.4g} Hz over {1e3 * n / fs_hz:.4g} ms)")

@@ -18,7 +18,7 @@ Per member, in this order:
    default 0.25, so that ripples do not split a cycle). Each cycle gives its maximum
    (parabolically refined sample maximum) and its duration (crossings interpolated
    linearly). A channel has period k (k = 1..`max_period`, default 8) when the sequences of
-   maxima and durations repeat after k cycles within `tol` (default 3 % of the channel's
+   maxima and durations repeat after k cycles within `tol` (default 5 % of the channel's
    peak-to-peak, resp. of the mean cycle), for the smallest such k. The member's period is
    the least common multiple over its vibrating channels. The tolerance absorbs sampling:
    at 2000 Hz a 190 Hz cycle has ~10 samples, and the harmonics of the contact kink alias
@@ -32,9 +32,12 @@ Per member, in this order:
    the simplest ratio with p, q ≤ 8 within `ratio_tol` (default 1 %), else "unlocked".
 6. Regime: `periodic` (period 1 and 1:1), `subharmonic` (period k > 1 with locked folds,
    or locked at p:q ≠ 1:1); otherwise (aperiodic channels or unlocked folds)
-   `quasiperiodic` when the spectrum is made of lines (at least `line_fraction` of the
-   power, default 0.9, within ±2 bins of its 24 largest peaks) and `irregular` (broadband)
-   when it is not.
+   `quasiperiodic` when the folds are unlocked (their two incommensurate frequencies) and
+   the spectrum is made of lines (at least `line_fraction` of the power, default 0.9,
+   within ±2 bins of its 24 largest peaks), and `irregular` when it is broadband or when
+   locked folds move aperiodically (the nominal seven-mass set with aero = global: bursts of
+   a period-5 pattern between laminar phases, spectrum still 99.9 % lines). Limit: a
+   torus on which the folds stay locked is reported as irregular.
 """
 
 from __future__ import annotations
@@ -220,7 +223,7 @@ def _spectral(ref: np.ndarray, fs_hz: float, f_cycle: np.ndarray, period: np.nda
 
 def classify_regimes(edges: np.ndarray, fs_hz: float, diverged: np.ndarray | None = None, *,
                      damp_ratio: float = 0.8, floor: float = 1e-4, max_abs: float = 10.0,
-                     hysteresis: float = 0.25, tol: float = 0.03, max_period: int = 8,
+                     hysteresis: float = 0.25, tol: float = 0.05, max_period: int = 8,
                      sub_min: float = 0.01, ratio_tol: float = 0.01,
                      line_fraction: float = 0.9, chunk: int = 2000) -> Regimes:
     """Regime of each member of `edges` (members, samples, channels) (module docstring).
@@ -264,7 +267,11 @@ def _classify_chunk(x: np.ndarray, fs_hz: float, diverged: np.ndarray | None,
     damped = ~div & ((ptp_last < damp_ratio * ptp_prev) | (ptp_last < floor))
 
     # Poincaré section per channel: rows are (member, channel).
-    z = np.moveaxis(x, 2, 1).reshape(m * c, s)
+    # Excursions: left edges are negative (MODEL.md section 2); flipping them makes every
+    # channel cross its section on the opening flank, which is slower and better sampled
+    # than the closing flank.
+    sign = np.where(np.arange(c) < c // 2, -1.0, 1.0)
+    z = np.moveaxis(x * sign, 2, 1).reshape(m * c, s)
     # Section at mid-range, on the steep flanks: the mean can sit near the kink where the
     # folds close, where a linearly interpolated crossing time is poor.
     z = z - 0.5 * (z.max(axis=1, keepdims=True) + z.min(axis=1, keepdims=True))
@@ -295,7 +302,11 @@ def _classify_chunk(x: np.ndarray, fs_hz: float, diverged: np.ndarray | None,
 
     locked11 = (lr_p == 1) & (lr_q == 1)
     locked_other = (lr_p > 0) & ~locked11
-    code = np.where(frac >= line_fraction, QUASIPERIODIC, IRREGULAR)
+    # Aperiodic: two incommensurate frequencies are recognised where they are the two folds'
+    # (unlocked) and the spectrum is made of lines; an aperiodic orbit of locked folds
+    # (e.g. the intermittent bursts of the nominal set with aero = global) is irregular.
+    # [choice] A torus of locked folds would be called irregular too: documented limit.
+    code = np.where((frac >= line_fraction) & (lr_p == 0), QUASIPERIODIC, IRREGULAR)
     # Unlocked folds are never periodic, whatever each fold does on its own.
     code = np.where((period > 1) & (lr_p > 0), SUBHARMONIC, code)
     code = np.where((period >= 1) & locked_other, SUBHARMONIC, code)
