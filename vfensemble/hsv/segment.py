@@ -29,13 +29,16 @@ ROI_FRACTION = 0.3  # darkening above this fraction of its maximum seeds the reg
 ROI_MARGIN_PX = 8  # the glottis at its widest may reach beyond the region that darkens most
 CORE_OVERLAP = 0.5  # components at least this much inside the core are glottis cycles
 MIN_AREA_PX = 8  # smaller components are noise of the lossy compression
+STAT_FRAMES = 128  # at most about this many frames enter the darkening map
 
 
 def _despeckle(frames: np.ndarray) -> np.ndarray:
+    """Grey opening (removes highlights) then a 1-px Gaussian (compression noise), per frame."""
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (SPECULAR_PX, SPECULAR_PX))
-    opened = np.stack([cv2.morphologyEx(np.ascontiguousarray(f, dtype=np.float32),
-                                        cv2.MORPH_OPEN, kernel) for f in frames])
-    return ndi.gaussian_filter(opened, (0, 1.0, 1.0))
+    return np.stack([
+        cv2.GaussianBlur(cv2.morphologyEx(np.ascontiguousarray(f, dtype=np.float32),
+                                          cv2.MORPH_OPEN, kernel), (0, 0), 1.0)
+        for f in frames])
 
 
 def segment_glottis(frames: np.ndarray) -> np.ndarray:
@@ -46,29 +49,37 @@ def segment_glottis(frames: np.ndarray) -> np.ndarray:
     """
     frames = np.asarray(frames, dtype=np.float32)
     n, h, w = frames.shape
-    empty = np.zeros((n, h, w), dtype=bool)
+    masks = np.zeros((n, h, w), dtype=bool)
     if n < 2:
-        return empty  # a single frame shows no change, so no glottis can be told apart
+        return masks  # a single frame shows no change, so no glottis can be told apart
     smooth = _despeckle(frames)
-    dark = ndi.gaussian_filter(np.median(smooth, axis=0) - smooth.min(axis=0), 2.0)
+    # The darkening map only locates the glottis: a strided subset of a long clip still
+    # samples every phase of the cycle, and keeps the temporal median cheap.
+    sample = smooth[:: max(1, n // STAT_FRAMES)]
+    dark = cv2.GaussianBlur(np.median(sample, axis=0) - sample.min(axis=0), (0, 0), 2.0)
     if not np.isfinite(dark).all() or dark.max() <= 0:
-        return empty
+        return masks
     labels, count = ndi.label(dark > ROI_FRACTION * dark.max())
     strength = ndi.sum(dark, labels, np.arange(1, count + 1))
     core = labels == (int(np.argmax(strength)) + 1)
     roi = ndi.binary_dilation(core, iterations=ROI_MARGIN_PX)
+    # Everything below happens inside the region's bounding box.
+    rows, cols = np.flatnonzero(roi.any(axis=1)), np.flatnonzero(roi.any(axis=0))
+    box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+    smooth, dark, core, roi = smooth[(slice(None), *box)], dark[box], core[box], roi[box]
 
     dark_level = np.percentile(smooth[:, core], 1.0)
     tissue_level = np.median(smooth[:, roi])
     if tissue_level <= dark_level:
-        return empty
+        return masks
     threshold = 0.5 * (dark_level + tissue_level)
 
-    volume = (smooth < threshold) & roi[None]
-    volume = np.stack([ndi.binary_opening(v) for v in volume])
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    volume = ((smooth < threshold) & roi[None]).astype(np.uint8)
+    volume = np.stack([cv2.morphologyEx(v, cv2.MORPH_OPEN, cross) for v in volume]) > 0
     labels3, count3 = ndi.label(volume)
     if count3 == 0:
-        return empty
+        return masks
     ids = np.arange(1, count3 + 1)
     score = ndi.sum(np.broadcast_to(dark, volume.shape), labels3, ids)
     in_core = ndi.mean(np.broadcast_to(core, volume.shape), labels3, ids)
@@ -77,6 +88,6 @@ def segment_glottis(frames: np.ndarray) -> np.ndarray:
     # is kept too.
     keep = (ids == ids[np.argmax(score)]) | (in_core >= CORE_OVERLAP)
     glottis = np.isin(labels3, ids[keep])
-    masks = np.stack([ndi.binary_fill_holes(m) for m in glottis])
+    masks[(slice(None), *box)] = np.stack([ndi.binary_fill_holes(m) for m in glottis])
     masks[masks.sum(axis=(1, 2)) < MIN_AREA_PX] = False
     return masks
