@@ -1,0 +1,168 @@
+"""Synthetic twins (issue 5 section 4): "experimental" waveforms made by the model and a
+camera model, one per Wei (2012) subject that sustains vibration.
+
+Camera model (the thesis' clinical system, MODEL.md section 2): the six visible edges
+y^α_i of a simulation, sampled at 2000 frames/s from a random start phase after the onset
+transient, Gaussian segmentation noise of 1 pixel rms, quantized to the pixel of a
+256-pixel glottal length of 1.2 cm (0.0046875 cm per pixel), written back in cm.
+
+Regenerate the shipped set with `python -m vfensemble.tuning.twins [OUT_DIR]`.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..io import write_text_atomic
+from ..params import ParameterSet, subject, subject_ids
+from ..waveform import Waveform, write_waveform
+
+SYNTHETIC_DIR = Path(__file__).resolve().parents[2] / "datasets" / "synthetic"
+FRAME_RATE_HZ = 2000.0
+PIXELS = 256
+GLOTTAL_LENGTH_CM = 1.2
+NOISE_PX = 1.0
+DURATION_MS = 256.0
+TRANSIENT_MS = 60.0  # onset from the thesis' initial condition, dropped before sampling
+OVERSAMPLE = 20  # simulate at 40 kHz so that the start phase is resolved to 0.025 ms
+SEED = 2012
+
+
+def pixel_cm(pixels: int = PIXELS, length_cm: float = GLOTTAL_LENGTH_CM) -> float:
+    """Size of one pixel (cm) when the glottal length spans `pixels` pixels."""
+    return length_cm / pixels
+
+
+def sustains(sets: list[ParameterSet], duration_ms: float = 280.0) -> tuple[np.ndarray, list]:
+    """(sustained (N,) bool, regime names): regimes of the last 200 ms of a default run."""
+    from ..analysis import classify_regimes
+    from ..simulate import simulate
+
+    res = simulate(sets, duration_ms=duration_ms)
+    tail = res.edges[:, -400:]
+    reg = classify_regimes(tail, res.fs_hz, res.diverged)
+    names = [str(r) for r in reg.regime]
+    return np.array([r not in ("damped", "diverged") for r in names]), names
+
+
+def camera(fine: np.ndarray, fine_fs_hz: float, rng: np.random.Generator, *,
+           duration_ms: float = DURATION_MS, frame_rate_hz: float = FRAME_RATE_HZ,
+           period_ms: float, noise_px: float = NOISE_PX, px_cm: float | None = None
+           ) -> tuple[np.ndarray, float]:
+    """Frames (frames, channels) in cm from a finely sampled trajectory `fine`
+    (samples, channels) whose first sample is past the transient: a start offset uniform
+    over one period, decimation to the frame rate, noise, pixel quantization.
+    Returns (frames, start offset in ms)."""
+    px_cm = pixel_cm() if px_cm is None else px_cm
+    step = int(round(fine_fs_hz / frame_rate_hz))
+    frames = int(round(duration_ms * frame_rate_hz / 1000.0))
+    max_off = int(round(period_ms * fine_fs_hz / 1000.0))
+    off = int(rng.integers(0, max(max_off, 1)))
+    idx = off + step * np.arange(frames)
+    if idx[-1] >= fine.shape[0]:
+        raise ValueError("camera: fine trajectory too short for the requested frames")
+    y = fine[idx]
+    noisy = y / px_cm + noise_px * rng.standard_normal(y.shape)
+    return np.rint(noisy) * px_cm, off * 1000.0 / fine_fs_hz
+
+
+def make_twin(ps: ParameterSet, seed: int = SEED, *, duration_ms: float = DURATION_MS,
+              noise_px: float = NOISE_PX) -> Waveform:
+    """The synthetic twin of `ps`: 256 ms at 2000 frames/s in cm (module docstring)."""
+    from ..analysis import interpolated_fft
+    from ..simulate import simulate
+
+    fine_fs = FRAME_RATE_HZ * OVERSAMPLE
+    total = TRANSIENT_MS + duration_ms + 25.0  # room for a start offset of one period
+    res = simulate([ps], duration_ms=total, fs_hz=fine_fs)
+    skip = int(round(TRANSIENT_MS * fine_fs / 1000.0))
+    fine = res.edges[0, skip:]
+    f0 = float(np.nanmedian(interpolated_fft(fine, fine_fs, axis=0).f0_hz))
+    rng = np.random.default_rng(seed)
+    frames, off_ms = camera(fine, fine_fs, rng, duration_ms=duration_ms,
+                            period_ms=1000.0 / f0, noise_px=noise_px)
+    t = np.arange(frames.shape[0]) * 1000.0 / FRAME_RATE_HZ
+    meta = {
+        "synthetic": True,
+        "subject": ps.name,
+        "group": ps.meta.get("group", ""),
+        "generator": "vfensemble.tuning.twins.make_twin",
+        "seed": seed,
+        "start_ms_after_onset": TRANSIENT_MS + off_ms,
+        "frame_rate_hz": FRAME_RATE_HZ,
+        "pixels_per_glottal_length": PIXELS,
+        "glottal_length_cm": GLOTTAL_LENGTH_CM,
+        "pixel_cm": pixel_cm(),
+        "noise_px_rms": noise_px,
+        "simulation": {"dt_ms": res.dt_ms, "fs_hz": fine_fs, "x0_cover_cm": 0.1,
+                       "reading": {k: ps.meta.get(k) for k in ("errata", "collision",
+                                                               "body_damping")},
+                       "body": ps.body, "aero": ps.aero},
+        "params_absolute": ps.flat(),
+    }
+    return Waveform(t, frames, list(res.channels), FRAME_RATE_HZ, "cm",
+                    f"SYNTHETIC twin of Wei (2012) subject {ps.name} (model + camera model)",
+                    meta)
+
+
+def generate(out_dir: str | Path = SYNTHETIC_DIR, seed: int = SEED) -> dict[str, str]:
+    """Write `<ID>.csv` + `<ID>.json` for every sustaining subject and the README.
+    Returns subject -> regime (the non-sustaining ones are listed, not written)."""
+    out_dir = Path(out_dir)
+    ids = subject_ids()
+    sets = [subject(s) for s in ids]
+    ok, regimes = sustains(sets)
+    for i, (sid, ps) in enumerate(zip(ids, sets, strict=True)):
+        if ok[i]:
+            wf = make_twin(ps, seed + i)
+            wf.meta["regime_280ms"] = regimes[i]
+            write_waveform(wf, out_dir, sid, parquet=False)
+    write_text_atomic(out_dir / "README.md", readme(ids, ok, regimes, seed))
+    return dict(zip(ids, regimes, strict=True))
+
+
+def readme(ids: list[str], ok: np.ndarray, regimes: list[str], seed: int) -> str:
+    rows = "\n".join(f"| {s} | {r} | {'`' + s + '.csv`' if o else 'not generated'} |"
+                     for s, o, r in zip(ids, ok, regimes, strict=True))
+    missing = [s for s, o in zip(ids, ok, strict=True) if not o]
+    why = ("every subject sustains vibration under the default reading, so every twin is "
+           "shipped." if not missing else
+           f"{', '.join(missing)} do not sustain vibration under the default reading (the "
+           "largest peak-to-peak of the last 100 ms of a 280 ms run falls below 0.8 of the "
+           "100 ms before, `vfensemble.analysis.classify_regimes`), so they have no twin.")
+    return f"""# Synthetic twins of the Wei (2012) subjects — SYNTHETIC DATA, NOT MEASUREMENTS
+
+Every file here was made by the model, not by a camera. Each `<ID>.csv` is a 256 ms
+"experimental" waveform of Wei subject `<ID>` (Appendix A, default reading of MODEL.md:
+errata on, c = value × nominal k, ζ2 = 0.2, aero global), produced by
+`vfensemble.tuning.twins.make_twin` and a camera model:
+
+1. simulate the subject from the thesis' initial condition (RK4, dt 0.005 ms) at 40 kHz;
+2. drop the first {TRANSIENT_MS:g} ms (onset), then start at a random phase (uniform over one
+   period, seeded);
+3. sample at {FRAME_RATE_HZ:g} frames/s, 512 frames;
+4. add Gaussian noise of {NOISE_PX:g} pixel rms and quantize to the pixel of a
+   {PIXELS}-pixel glottal length of {GLOTTAL_LENGTH_CM} cm ({pixel_cm():.7f} cm per pixel);
+5. write in cm (`units: cm`), channels left_ventral..right_dorsal, right fold positive.
+
+The JSON sidecar of each file says `"synthetic": true` and holds the generating parameter
+set (`params_absolute`, g/cm/ms), the seed (base seed {seed} + subject index), the start
+offset and the camera settings.
+
+Regenerate with `python -m vfensemble.tuning.twins` (bitwise repeatable on a CPU).
+
+| subject | regime of the 280 ms run | file |
+|---|---|---|
+{rows}
+
+Which subjects are missing: {why}
+"""
+
+
+if __name__ == "__main__":
+    out = generate(sys.argv[1] if len(sys.argv) > 1 else SYNTHETIC_DIR)
+    for sid, reg in out.items():
+        print(sid, reg)
