@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 # Command modules register on import (each owns one command).
+from . import analyze as _analyze  # noqa: F401
+from . import bench as _bench  # noqa: F401
 from . import extract as _extract  # noqa: F401
 from . import simulate as _simulate  # noqa: F401
 from ._app import app

@@ -1,0 +1,42 @@
+"""`vfensemble bench`: kernel throughput, scipy baseline ratio, analysis cost."""
+
+from __future__ import annotations
+
+import json
+
+import typer
+
+from ._app import app, echo, guarded
+
+
+@app.command()
+def bench(
+    sizes: str = typer.Option("1,1000,10000", "--sizes", help="Ensemble sizes, comma-separated."),
+    large: bool = typer.Option(False, "--large", help="Add N = 100000."),
+    duration: float = typer.Option(280.0, "--duration", help="Simulated time (ms)."),
+    dt: float = typer.Option(None, "--dt", help="RK4 step (ms); default as simulate."),
+    threads: int = typer.Option(None, "--threads", help="CPU threads (default: all)."),
+    budget_mb: float = typer.Option(2000.0, "--budget-mb", help="Memory budget per chunk."),
+    scipy_members: int = typer.Option(3, "--scipy-members", help="Members for scipy."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Integrate seven-mass ensembles and report members/s against scipy solve_ivp."""
+    with guarded():
+        from ..errors import SpecError
+
+        try:
+            ns = tuple(int(s) for s in sizes.split(",") if s.strip())
+        except ValueError:
+            raise SpecError(f"--sizes: expected comma-separated integers, got {sizes!r}") from None
+        if not ns or min(ns) < 1:
+            raise SpecError(f"--sizes: every size must be >= 1, got {sizes!r}")
+        if scipy_members < 1:
+            raise SpecError(f"--scipy-members: must be >= 1, got {scipy_members}")
+        if large:
+            ns = ns + (100000,)
+        from ..bench import format_bench, run_bench
+        from ..kernels import init
+
+        init("cpu", threads)
+        res = run_bench(ns, duration, dt, budget_mb, scipy_members)
+        echo(json.dumps(res, indent=2) if as_json else format_bench(res))
