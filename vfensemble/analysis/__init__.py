@@ -10,6 +10,7 @@ from .comparison import error_variables as error_variables
 from .cycles import CycleMetrics as CycleMetrics
 from .cycles import cycle_metrics as cycle_metrics
 from .f0 import short_clip_f0 as short_clip_f0
+from .features import analyze as analyze
 from .regimes import REGIMES as REGIMES
 from .regimes import Regimes as Regimes
 from .regimes import classify_regimes as classify_regimes
@@ -19,6 +20,6 @@ from .spectra import amplitude_spectrum as amplitude_spectrum
 from .spectra import interpolate_peak as interpolate_peak
 from .spectra import interpolated_fft as interpolated_fft
 
-__all__ = ["REGIMES", "Alignment", "CycleMetrics", "Harmonics", "Regimes", "align",
+__all__ = ["REGIMES", "Alignment", "CycleMetrics", "Harmonics", "Regimes", "align", "analyze",
            "amplitude_spectrum", "classify_regimes", "cycle_metrics", "error_variables",
            "first_harmonics", "interpolate_peak", "interpolated_fft", "short_clip_f0"]
