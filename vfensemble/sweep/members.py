@@ -1,0 +1,121 @@
+"""Sweep members: spec -> axis values -> Ensemble, shard by shard (never all at once).
+
+Member j of a grid is the multi-index `np.unravel_index(j, counts)` (first axis slowest);
+member j of a Sobol sweep is point j of the seeded scrambled sequence (`fast_forward`);
+member j of a Latin hypercube is row j of the seeded design. Every shard is therefore
+reproducible on its own, on any machine, in any order.
+"""
+
+from __future__ import annotations
+
+import warnings
+from functools import lru_cache
+
+import numpy as np
+
+from ..ensemble import Ensemble
+from ..errors import ParameterError, SpecError
+from ..params import FIELD_NAMES, parse_key
+from .spec import AP_KEYS, Q_KEYS, Axis, SweepSpec
+
+
+def axis_points(spec: SweepSpec, start: int, stop: int) -> np.ndarray:
+    """Axis values (stop - start, n_axes) of members [start, stop)."""
+    if not 0 <= start <= stop <= spec.members:
+        raise SpecError(f"{spec.source}: members [{start}, {stop}) outside 0..{spec.members}")
+    d = len(spec.axes)
+    if spec.sampling == "grid":
+        grids = [a.grid_values() for a in spec.axes]
+        multi = np.unravel_index(np.arange(start, stop), [len(g) for g in grids])
+        return np.stack([g[i] for g, i in zip(grids, multi, strict=True)], axis=1)
+    if spec.sampling == "sobol":
+        from scipy.stats import qmc
+
+        sampler = qmc.Sobol(d, scramble=True, rng=spec.seed)
+        if start:
+            sampler.fast_forward(start)
+        with warnings.catch_warnings():
+            # Balance properties need powers of two; a shard is a slice of the sequence.
+            warnings.simplefilter("ignore", UserWarning)
+            u = sampler.random(stop - start)
+    else:
+        u = _lhs(d, spec.members, spec.seed)[start:stop]
+    return np.stack([a.from_unit(u[:, i]) for i, a in enumerate(spec.axes)], axis=1)
+
+
+@lru_cache(maxsize=2)
+def _lhs(d: int, members: int, seed: int) -> np.ndarray:
+    from scipy.stats import qmc
+
+    u = qmc.LatinHypercube(d, rng=seed).random(members)
+    u.setflags(write=False)
+    return u
+
+
+def apply_axes(values: dict[str, np.ndarray], axes: tuple[Axis, ...] | list[Axis],
+               points: np.ndarray, n: int) -> None:
+    """Apply axis values `points` (N, len(axes)) in place to per-field arrays (N, *shape)."""
+    for a, axis in enumerate(axes):
+        v = np.asarray(points[:, a], dtype=np.float64)
+        if axis.mode == "q":
+            _apply_q(values, Q_KEYS[axis.key], v)
+        elif axis.mode == "ap":
+            _apply_ap(values, AP_KEYS[axis.key], axis.fields, v, n)
+        else:
+            name, idx = parse_key(axis.key, n, axis.name)
+            sel = (slice(None),) + idx
+            target = values[name][sel]
+            col = v.reshape((-1,) + (1,) * (np.ndim(target) - 1))
+            if axis.mode == "factor":
+                values[name][sel] = target * col
+            else:
+                values[name][sel] = np.broadcast_to(col, np.shape(target))
+
+
+def _apply_q(values: dict[str, np.ndarray], fold: int, q: np.ndarray) -> None:
+    """Thesis eq. 2.18 on one fold, vectorized `params.apply_q`: masses / Q, every
+    stiffness × Q, damping ratios kept (so b = 2ζ√(mk) is unchanged)."""
+    q3 = q[:, None, None]
+    values["m"][:, fold] /= q3
+    for name in ("k", "c", "kappa"):
+        values[name][:, fold] *= q3
+    values["kappa_s"][:, fold] *= q[:, None]
+    values["m_body"][:, fold] /= q
+    values["k_body"][:, fold] *= q
+
+
+def _apply_ap(values: dict[str, np.ndarray], folds: tuple[int, ...], fields: tuple[str, ...],
+              g: np.ndarray, n: int) -> None:
+    """Anterior/posterior gradient: segment i × g^(i/(n-1) - 1/2), dorsal/ventral = g
+    (MODEL.md section 5: Q^m_ap = Q^k_ap = max(g, 1/g) on a symmetric base)."""
+    expo = np.arange(n) / (n - 1) - 0.5
+    fac = g[:, None] ** expo[None, :]  # (N, n)
+    for name in fields:
+        for f in folds:
+            if values[name].ndim == 4:  # (N, fold, layer, segment)
+                values[name][:, f] *= fac[:, None, :]
+            else:  # (N, fold, segment)
+                values[name][:, f] *= fac
+
+
+def shard_members(spec: SweepSpec, index: int) -> tuple[Ensemble, np.ndarray, np.ndarray]:
+    """Shard `index`: (ensemble, axis values (M, n_axes), global member ids (M,))."""
+    if not 0 <= index < spec.n_shards:
+        raise SpecError(f"{spec.source}: shard {index} outside 0..{spec.n_shards - 1}")
+    start, stop = spec.shard_range(index)
+    points = axis_points(spec, start, stop)
+    base = spec.base_set()
+    size = stop - start
+    values = {k: np.broadcast_to(np.asarray(getattr(base, k), dtype=np.float64),
+                                 (size,) + np.shape(getattr(base, k))).copy()
+              for k in FIELD_NAMES}
+    apply_axes(values, spec.axes, points, base.n)
+    ids = np.arange(start, stop)
+    try:
+        ens = Ensemble.from_arrays(base.n, base.body, base.aero, base=base, size=size,
+                                   **values)
+    except ParameterError as exc:
+        # The combination of axes broke a bound that each axis alone keeps.
+        raise SpecError(f"{spec.source}: shard {index}: {exc}") from None
+    ens.names = [f"m{j}" for j in ids]
+    return ens, points, ids

@@ -1,0 +1,391 @@
+"""Sweep specs: a TOML file naming the base set, the model options, the run and the axes.
+
+```toml
+name = "default"
+base = "nominal"            # nominal | a preset | a Wei subject id (params.resolve_base)
+body = "moving"             # optional: override the base's options
+aero = "global"
+duration_ms = 200.0         # simulated time per member
+dt_ms = 0.005               # RK4 step (default of simulate.py)
+fs_hz = 2000.0              # output rate
+tail_ms = 100.0             # analysis window at the end of each run
+sampling = "grid"           # grid (Cartesian product) | sobol | lhs (scipy.stats.qmc)
+members = 4096              # sobol / lhs only
+seed = 2012                 # sobol / lhs scrambling
+shard_members = 256         # members per shard = one kernel launch
+
+[[axes]]
+key = "Q_R"                 # thesis eq. 2.18 on the right fold (params.apply_q)
+lo = 0.55
+hi = 1.0
+count = 24                  # grid only; sobol/lhs sample [lo, hi]
+spacing = "log"             # linear (default) | log
+
+[[axes]]
+key = "m_R_up"              # any params.parse_key key: field + fold/layer/segment selectors
+mode = "factor"             # factor (default: multiplies the base) | absolute (replaces)
+values = [0.8, 1.0, 1.2]    # explicit values instead of lo/hi/count
+
+[map]
+axes = ["Q_R", "ap"]        # the two sweep axes of the axis maps (default: the first two)
+bins = [24, 24]             # cells of the (Q_lr, Q_ap) plane
+```
+
+Special axis keys (beside every parameter key):
+
+- `Q_R`, `Q_L`: the frequency scaling of thesis eq. 2.18 on one fold (masses / Q,
+  stiffnesses × Q, damping ratios kept), vectorized `params.apply_q`.
+- `ap`, `ap_L`, `ap_R`: an anterior/posterior gradient g on both folds or one: segment i
+  (0 ventral .. n-1 dorsal) of the fields in `fields` (default m and k) is multiplied by
+  g^(i/(n-1) - 1/2), so that dorsal/ventral = g and Q^m_ap = Q^k_ap = max(g, 1/g)
+  (MODEL.md section 5, eq. 5.13) while the mean segment keeps its value.
+
+Axes apply in the order listed (factors commute; an absolute axis replaces what earlier
+axes did to its selection).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ParameterError, SpecError
+from ..params import FIELD_NAMES, FIELDS, ParameterSet, parse_key, resolve_base
+
+SAMPLINGS = ("grid", "sobol", "lhs")
+Q_KEYS = {"Q_L": 0, "Q_R": 1}
+AP_KEYS = {"ap": (0, 1), "ap_L": (0,), "ap_R": (1,)}
+# Fields the anterior/posterior gradient may scale: per-segment, positive or non-negative.
+AP_FIELDS = ("m", "k", "c", "kappa_s")
+TOP_KEYS = {"name", "base", "body", "aero", "duration_ms", "dt_ms", "fs_hz", "tail_ms",
+            "sampling", "members", "seed", "shard_members", "axes", "map"}
+AXIS_KEYS = {"key", "name", "mode", "lo", "hi", "count", "values", "spacing", "fields"}
+MAP_KEYS = {"axes", "bins"}
+MAX_MEMBERS = 10**9
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One swept quantity: `key` (a parameter key or Q_R/Q_L/ap...), its values or range."""
+
+    key: str
+    name: str
+    mode: str = "factor"  # factor | absolute | q | ap
+    lo: float | None = None
+    hi: float | None = None
+    count: int | None = None
+    values: tuple[float, ...] | None = None
+    spacing: str = "linear"
+    fields: tuple[str, ...] = ()
+
+    def grid_values(self) -> np.ndarray:
+        """The values of a grid axis (explicit values, or count points in [lo, hi])."""
+        if self.values is not None:
+            return np.asarray(self.values, dtype=np.float64)
+        if self.spacing == "log":
+            return np.geomspace(self.lo, self.hi, self.count)
+        return np.linspace(self.lo, self.hi, self.count)
+
+    def from_unit(self, u: np.ndarray) -> np.ndarray:
+        """Map quasi-random points u in [0, 1) onto the axis (a value list: pick one)."""
+        u = np.asarray(u, dtype=np.float64)
+        if self.values is not None:
+            vals = np.asarray(self.values, dtype=np.float64)
+            return vals[np.minimum((u * len(vals)).astype(np.int64), len(vals) - 1)]
+        if self.spacing == "log":
+            return self.lo * (self.hi / self.lo) ** u
+        return self.lo + u * (self.hi - self.lo)
+
+    def extremes(self, sampling: str) -> np.ndarray:
+        vals = self.grid_values() if (sampling == "grid" or self.values is not None) else \
+            np.array([self.lo, self.hi])
+        return np.array([vals.min(), vals.max()])
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A resolved sweep spec (every default filled in); `fingerprint` identifies it."""
+
+    name: str
+    base: str
+    body: str
+    aero: str
+    duration_ms: float
+    dt_ms: float
+    fs_hz: float
+    tail_ms: float
+    sampling: str
+    members: int
+    seed: int
+    shard_members: int
+    axes: tuple[Axis, ...]
+    map_axes: tuple[str, ...] = ()
+    map_bins: tuple[int, int] = (24, 24)
+    source: str = field(default="", compare=False)
+
+    @property
+    def n_shards(self) -> int:
+        return -(-self.members // self.shard_members)
+
+    def shard_range(self, index: int) -> tuple[int, int]:
+        """Members [start, stop) of shard `index`."""
+        start = index * self.shard_members
+        return start, min(start + self.shard_members, self.members)
+
+    def base_set(self) -> ParameterSet:
+        ps = resolve_base(self.base, f"{self.source}: base")
+        return ps.replace(body=self.body, aero=self.aero)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("source")
+        d["axes"] = [{k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(a).items()}
+                     for a in self.axes]
+        d["map_axes"] = list(self.map_axes)
+        d["map_bins"] = list(self.map_bins)
+        return d
+
+    @property
+    def fingerprint(self) -> str:
+        """sha256 of the canonical JSON of the resolved spec (what --resume compares)."""
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "") -> SweepSpec:
+        """Inverse of `to_dict` (a resolved spec.json)."""
+        d = dict(d)
+        axes = tuple(Axis(**{k: (tuple(v) if isinstance(v, list) else v)
+                             for k, v in a.items()}) for a in d.pop("axes"))
+        d["map_axes"] = tuple(d.get("map_axes", ()))
+        d["map_bins"] = tuple(d.get("map_bins", (24, 24)))
+        return cls(**d, axes=axes, source=source)
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep spec TOML (module docstring); SpecError names file and field."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise SpecError(f"{path}: no such file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SpecError(f"{path}: invalid TOML ({exc})") from None
+    return spec_from_mapping(doc, str(path))
+
+
+def _num(doc: dict, key: str, where: str, default: Any, *, integer: bool = False,
+         positive: bool = True) -> Any:
+    v = doc.get(key, default)
+    ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    if integer:
+        ok = ok and float(v).is_integer()
+    if not ok:
+        kind = "an integer" if integer else "a finite number"
+        raise SpecError(f"{where}: {key} = {v!r} must be {kind}")
+    if positive and v <= 0:
+        raise SpecError(f"{where}: {key} = {v!r} must be > 0")
+    return int(v) if integer else float(v)
+
+
+def spec_from_mapping(doc: dict[str, Any], where: str = "spec") -> SweepSpec:
+    """The validation of `load_spec` on an already parsed mapping."""
+    unknown = set(doc) - TOP_KEYS
+    if unknown:
+        raise SpecError(f"{where}: unknown key {sorted(unknown)[0]!r} "
+                        f"(allowed: {', '.join(sorted(TOP_KEYS))})")
+    base_name = doc.get("base", "nominal")
+    if not isinstance(base_name, str):
+        raise SpecError(f"{where}: base = {base_name!r} must be a string")
+    try:
+        base = resolve_base(base_name, f"{where}: base")
+    except ParameterError as exc:
+        raise SpecError(str(exc)) from None
+    body = doc.get("body", base.body)
+    aero = doc.get("aero", base.aero)
+    if body not in ("moving", "fixed"):
+        raise SpecError(f"{where}: body = {body!r}; expected 'moving' or 'fixed'")
+    if aero not in ("global", "segment"):
+        raise SpecError(f"{where}: aero = {aero!r}; expected 'global' or 'segment'")
+    duration = _num(doc, "duration_ms", where, 200.0)
+    dt = _num(doc, "dt_ms", where, 0.005)
+    fs = _num(doc, "fs_hz", where, 2000.0)
+    tail = _num(doc, "tail_ms", where, min(100.0, duration / 2))
+    from ..simulate import step_plan
+
+    try:
+        n_samples, _, _ = step_plan(duration, dt, fs)
+    except ParameterError as exc:
+        raise SpecError(f"{where}: {exc}") from None
+    if tail * fs / 1000.0 < 16 or tail * fs / 1000.0 > n_samples:
+        raise SpecError(f"{where}: tail_ms = {tail:g} must hold at least 16 samples and at most "
+                        f"the run ({n_samples} samples at {fs:g} Hz)")
+    sampling = doc.get("sampling", "grid")
+    if sampling not in SAMPLINGS:
+        raise SpecError(f"{where}: sampling = {sampling!r}; expected one of {SAMPLINGS}")
+    seed = _num(doc, "seed", where, 0, integer=True, positive=False)
+    if seed < 0:
+        raise SpecError(f"{where}: seed = {seed} must be >= 0")
+    shard = _num(doc, "shard_members", where, 256, integer=True)
+    raw_axes = doc.get("axes")
+    if not isinstance(raw_axes, list) or not raw_axes:
+        raise SpecError(f"{where}: axes: give at least one [[axes]] table")
+    axes = tuple(_axis(a, i, base, sampling, where) for i, a in enumerate(raw_axes))
+    names = [a.name for a in axes]
+    dup = {x for x in names if names.count(x) > 1}
+    if dup:
+        raise SpecError(f"{where}: axes: name {sorted(dup)[0]!r} used twice (give `name`)")
+    if sampling == "grid":
+        if "members" in doc:
+            raise SpecError(f"{where}: members = {doc['members']!r} is for sobol/lhs; a grid has "
+                            f"the product of its axis counts")
+        members = int(np.prod([len(a.grid_values()) for a in axes], dtype=object))
+    else:
+        members = _num(doc, "members", where, None if "members" not in doc else doc["members"],
+                       integer=True) if "members" in doc else None
+        if members is None:
+            raise SpecError(f"{where}: members: sampling = {sampling!r} needs a member count")
+    if members > MAX_MEMBERS:
+        raise SpecError(f"{where}: {members} members exceed the limit {MAX_MEMBERS}")
+    map_axes, bins = _map_table(doc.get("map", {}), names, where)
+    _check_bounds(base.replace(body=body, aero=aero), axes, sampling, where)
+    return SweepSpec(
+        name=str(doc.get("name", Path(where).stem)), base=base_name, body=body, aero=aero,
+        duration_ms=duration, dt_ms=dt, fs_hz=fs, tail_ms=tail, sampling=sampling,
+        members=members, seed=seed, shard_members=min(shard, members), axes=axes,
+        map_axes=map_axes, map_bins=bins, source=where)
+
+
+def _axis(raw: Any, i: int, base: ParameterSet, sampling: str, where: str) -> Axis:
+    w = f"{where}: axes[{i}]"
+    if not isinstance(raw, dict):
+        raise SpecError(f"{w}: expected a table, got {raw!r}")
+    unknown = set(raw) - AXIS_KEYS
+    if unknown:
+        raise SpecError(f"{w}: unknown key {sorted(unknown)[0]!r} "
+                        f"(allowed: {', '.join(sorted(AXIS_KEYS))})")
+    key = raw.get("key")
+    if not isinstance(key, str) or not key:
+        raise SpecError(f"{w}: key = {key!r} must name a parameter, Q_R, Q_L, ap, ap_L or ap_R")
+    w = f"{where}: axes[{i}] ({key})"
+    fields: tuple[str, ...] = ()
+    if key in Q_KEYS:
+        mode = "q"
+    elif key in AP_KEYS:
+        mode = "ap"
+        if base.n < 2:
+            raise SpecError(f"{w}: an anterior/posterior gradient needs n >= 2 segments, "
+                            f"base has n = {base.n}")
+        fields = tuple(raw.get("fields", ("m", "k")))
+        bad = [f for f in fields if f not in AP_FIELDS]
+        if bad or not fields:
+            raise SpecError(f"{w}: fields = {list(fields)!r}; choose from {list(AP_FIELDS)}")
+    else:
+        try:
+            parse_key(key, base.n, w)
+        except ParameterError as exc:
+            raise SpecError(str(exc)) from None
+        mode = raw.get("mode", "factor")
+        if mode not in ("factor", "absolute"):
+            raise SpecError(f"{w}: mode = {mode!r}; expected 'factor' or 'absolute'")
+    if "fields" in raw and mode != "ap":
+        raise SpecError(f"{w}: fields is only for ap axes")
+    spacing = raw.get("spacing", "linear")
+    if spacing not in ("linear", "log"):
+        raise SpecError(f"{w}: spacing = {spacing!r}; expected 'linear' or 'log'")
+    values = raw.get("values")
+    lo = hi = count = None
+    if values is not None:
+        if set(raw) & {"lo", "hi", "count"}:
+            raise SpecError(f"{w}: give either values or lo/hi/count, not both")
+        if not isinstance(values, list) or not values:
+            raise SpecError(f"{w}: values = {values!r} is empty: give at least one value")
+        if not all(isinstance(v, int | float) and not isinstance(v, bool)
+                   and math.isfinite(v) for v in values):
+            raise SpecError(f"{w}: values = {values!r} must be finite numbers")
+        values = tuple(float(v) for v in values)
+    else:
+        for k in ("lo", "hi"):
+            if k not in raw:
+                raise SpecError(f"{w}: {k} missing (give lo, hi and count, or values)")
+        lo = _num(raw, "lo", w, None, positive=False)
+        hi = _num(raw, "hi", w, None, positive=False)
+        if hi < lo:
+            raise SpecError(f"{w}: hi = {hi:g} < lo = {lo:g}")
+        if sampling == "grid":
+            if "count" not in raw:
+                raise SpecError(f"{w}: count missing (a grid axis needs count or values)")
+            count = _num(raw, "count", w, None, integer=True, positive=False)
+            if count < 0:
+                raise SpecError(f"{w}: count = {count} must not be negative")
+            if count == 0:
+                raise SpecError(f"{w}: count = 0 gives an empty axis")
+            if count > 1 and hi == lo:
+                raise SpecError(f"{w}: lo = hi = {lo:g} with count = {count} repeats one value")
+        elif "count" in raw:
+            raise SpecError(f"{w}: count is for grids; sampling = {sampling!r} uses members")
+        if spacing == "log" and lo <= 0:
+            raise SpecError(f"{w}: spacing = 'log' needs lo > 0, got lo = {lo:g}")
+    name = raw.get("name", key)
+    if not isinstance(name, str) or not name:
+        raise SpecError(f"{w}: name = {name!r} must be a non-empty string")
+    return Axis(key=key, name=name, mode=mode, lo=lo, hi=hi, count=count, values=values,
+                spacing=spacing, fields=fields)
+
+
+def _map_table(raw: Any, names: list[str], where: str) -> tuple[tuple[str, ...], tuple[int, int]]:
+    if not isinstance(raw, dict):
+        raise SpecError(f"{where}: map must be a table")
+    unknown = set(raw) - MAP_KEYS
+    if unknown:
+        raise SpecError(f"{where}: map: unknown key {sorted(unknown)[0]!r}")
+    axes = tuple(raw.get("axes", names[:2]))
+    for a in axes:
+        if a not in names:
+            raise SpecError(f"{where}: map.axes: {a!r} is not a sweep axis ({', '.join(names)})")
+    if len(axes) > 2:
+        raise SpecError(f"{where}: map.axes = {list(axes)!r}: at most two axes")
+    bins = raw.get("bins", [24, 24])
+    if (not isinstance(bins, list) or len(bins) != 2
+            or not all(isinstance(b, int) and not isinstance(b, bool) and 2 <= b <= 1000
+                       for b in bins)):
+        raise SpecError(f"{where}: map.bins = {bins!r} must be two integers in 2..1000")
+    return axes, (int(bins[0]), int(bins[1]))
+
+
+def _check_bounds(base: ParameterSet, axes: tuple[Axis, ...], sampling: str,
+                  where: str) -> None:
+    """Each axis alone at its extreme values must give a valid set (e.g. masses > 0)."""
+    from .members import apply_axes
+
+    for axis in axes:
+        ext = axis.extremes(sampling)
+        if axis.mode in ("q", "ap") and np.any(ext <= 0):
+            raise SpecError(f"{where}: axes {axis.name}: value {ext.min():g} must be > 0 "
+                            f"(a {'frequency scaling Q' if axis.mode == 'q' else 'gradient'})")
+        values = {k: np.broadcast_to(np.asarray(getattr(base, k), dtype=np.float64),
+                                     (2,) + np.shape(getattr(base, k))).copy()
+                  for k in FIELD_NAMES}
+        apply_axes(values, (axis,), ext[:, None], base.n)
+        try:
+            from ..params import validate_values
+
+            validate_values(values, base.n, "")
+        except ParameterError as exc:
+            msg = str(exc).split(": ", 1)[-1]
+            raise SpecError(f"{where}: axes {axis.name} = {_fmt(ext)} makes {msg}") from None
+
+
+def _fmt(ext: np.ndarray) -> str:
+    return f"[{ext[0]:g}, {ext[1]:g}]"
+
+
+__all__ = ["AP_FIELDS", "FIELDS", "SAMPLINGS", "Axis", "SweepSpec", "load_spec",
+           "spec_from_mapping"]
