@@ -80,8 +80,8 @@ def test_per_frame_axis_other_positions_and_explicit_orientation(tmp_path):
     assert side["axis"]["mode"] == "per-frame" and side["orientation"]["anterior"] == "top"
     assert side["orientation"]["anterior_rule"] == "given"
     columns = list(pd.read_csv(tmp_path / "waveforms.csv").columns)
-    assert columns == ["time_ms", "left_at20", "left_at50", "left_at80",
-                       "right_at20", "right_at50", "right_at80"]
+    assert columns == ["time_ms", *CHANNELS]  # three probes keep the format's names
+    assert side["probe_fractions"] == [0.2, 0.5, 0.8]
 
 
 def test_image_folder_needs_fps_and_accepts_it(tmp_path):
@@ -131,7 +131,7 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, case):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
     assert result.stdout == ""
-    assert not out.exists() or not any(out.iterdir())
+    assert not out.exists()
 
 
 def test_a_failure_while_writing_leaves_nothing(tmp_path, monkeypatch):
@@ -147,6 +147,9 @@ def test_a_failure_while_writing_leaves_nothing(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         write_extraction(ex, tmp_path, save_masks=True)
     assert list(tmp_path.iterdir()) == []  # neither the csv files nor the staging folder
+    with pytest.raises(OSError, match="disk full"):
+        write_extraction(ex, tmp_path / "new")
+    assert not (tmp_path / "new").exists()  # nor a folder made for the failed run
 
 
 def test_help_runs_as_a_module():

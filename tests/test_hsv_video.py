@@ -146,8 +146,9 @@ def test_extract_calibration_and_probe_positions(tmp_path):
     assert abs(px.waveform.channel("left_medial")[k] + 9.0) < 0.75
     more = extract(tmp_path / "v.npy", tmp_path / "m.npy", fps=4000.0, anterior="top",
                    fractions=(0.1, 0.5, 0.9, 0.95))
-    assert more.waveform.channels[:4] == ["left_at10", "left_at50", "left_at90", "left_at95"]
-    np.testing.assert_allclose(more.waveform.channel("left_at50"),
+    assert more.waveform.channels[:4] == ["left_seg1", "left_seg2", "left_seg3", "left_seg4"]
+    assert more.meta["probe_fractions"] == [0.1, 0.5, 0.9, 0.95]
+    np.testing.assert_allclose(more.waveform.channel("left_seg2"),
                                px.waveform.channel("left_medial"))
     with pytest.raises(VideoError, match="not both"):
         extract(tmp_path / "v.npy", fps=4000.0, cm_per_px=0.01, glottal_length_cm=1.6)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import VideoError
-from ..waveform import FOLDS, Waveform, segment_names
+from ..waveform import Waveform, channel_names, segment_names
 from .axis import AXIS_MODES, Axis, anterior_side, clip_axes, contour_points
 from .displacement import DEFAULT_FRACTIONS, clip_displacements, glottal_area
 from .masks import read_masks
@@ -98,10 +98,10 @@ def extract(video: str | os.PathLike, mask: str | os.PathLike | None = None, *,
 
     left, right, is_open = clip_displacements(masks, axes, fractions)
     scale, units, calibration = _calibration(axes, cm_per_px, glottal_length_cm)
-    n = len(fractions)
-    names = segment_names(n) if fractions == DEFAULT_FRACTIONS else tuple(
-        f"at{round(100 * f):d}" for f in fractions)
-    channels = [f"{fold}_{seg}" for fold in FOLDS for seg in names]
+    # Channel names follow the waveform format (ventral/medial/dorsal for three probes,
+    # seg1..segN otherwise); the sidecar says at which fractions they were measured.
+    names = segment_names(len(fractions))
+    channels = channel_names(len(fractions))
     time_ms = np.arange(len(frames)) * (1000.0 / fs_hz)
     data = np.concatenate([left, right], axis=1) * scale
     reference = axes[0] if axis_mode == "fixed" else None

@@ -23,8 +23,10 @@ def write_extraction(ex: Extraction, out_dir: str | os.PathLike, *, save_masks: 
                      recording: bool = True) -> list[Path]:
     """Write the outputs of `ex` into `out_dir`; returns the final paths."""
     out_dir = Path(out_dir)
+    created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".extract-", dir=out_dir))
+    done = False
     try:
         names = [p.name for p in write_waveform(ex.waveform, staging, stem="waveforms",
                                                 parquet=False)]
@@ -41,9 +43,12 @@ def write_extraction(ex: Extraction, out_dir: str | os.PathLike, *, save_masks: 
         for name in names:
             os.replace(staging / name, out_dir / name)
             final.append(out_dir / name)
+        done = True
         return final
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+        if created and not done and not any(out_dir.iterdir()):
+            out_dir.rmdir()  # a folder made for a failed run is not left behind
 
 
 def _save_npy(path: Path, array: np.ndarray) -> None:
