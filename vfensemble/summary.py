@@ -23,7 +23,7 @@ def sustained_mask(edges: np.ndarray, fs_hz: float, window_ms: float = 20.0,
                    ) -> np.ndarray:
     """(..., samples, channels) -> (..., channels) bool: the last `window_ms` keeps at least
     `ratio` of the previous window's peak-to-peak and at least `floor_cm`."""
-    w = max(2, int(round(window_ms * fs_hz / 1000.0)))
+    w = max(2, min(int(round(window_ms * fs_hz / 1000.0)), edges.shape[-2] // 2))
     last = edges[..., -w:, :]
     prev = edges[..., -2 * w:-w, :]
     p_last = np.ptp(last, axis=-2)

@@ -45,6 +45,13 @@ def guarded() -> Iterator[None]:
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         raise typer.Exit(130) from None
+    except (typer.Exit, typer.Abort):
+        raise
+    except Exception as exc:  # a bug, not bad input: still one line, exit 1
+        if os.environ.get("VFENSEMBLE_DEBUG"):
+            raise
+        raise fail(f"internal error: {type(exc).__name__}: {exc} "
+                   "(set VFENSEMBLE_DEBUG=1 for a traceback)", code=1) from None
 
 
 def run_guarded(fn: Callable[[], T]) -> T:
