@@ -1,0 +1,129 @@
+"""`vfensemble classify`: the region of the asymmetry plane a parameter set falls in."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ._app import app, echo, fail, guarded
+
+
+@app.command()
+def classify(
+    files: Annotated[list[Path] | None, typer.Argument(
+        metavar="[FILE.toml]...",
+        help="Parameter files (any n; a tune result's params.toml).")] = None,
+    subject: Annotated[list[str] | None, typer.Option(
+        "--subject", help="A Wei (2012) subject H1..U4 (repeatable).")] = None,
+    points: Annotated[Path | None, typer.Option(
+        "--points", help="CSV of points: Q_lr, Q_ap [, name].")] = None,
+    train_points: Annotated[Path | None, typer.Option(
+        "--train-points", help="CSV of labeled points (Q_lr, Q_ap, label[, name]) added "
+        "to the 14 subjects before fitting.")] = None,
+    train: Annotated[list[str] | None, typer.Option(
+        "--train", metavar="FILE.toml=LABEL",
+        help="A labeled parameter set added to the training points (repeatable).")] = None,
+    loo: Annotated[bool, typer.Option(
+        "--loo", help="Also report the leave-one-out accuracy on the training points.")]
+        = False,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="JSON on stdout: one object, or a list for several inputs.")] = False,
+) -> None:
+    """Label, (Q_lr, Q_ap) and confidence from the plane classifier (regularized QDA)."""
+    with guarded():
+        import numpy as np
+
+        from ..classify import default_classifier, read_points_csv
+        from ..params import load_toml
+
+        extra_sets = [_labeled_set(spec, load_toml) for spec in (train or [])]
+        extra_points = (read_points_csv(train_points, require_label=True)
+                        if train_points is not None else None)
+        names, q_lr, q_ap = _inputs(files or [], subject or [], points)
+        if not names and not loo:
+            raise fail("give FILE.toml, --subject ID or --points FILE.csv (or --loo)")
+        clf = default_classifier(extra_sets=extra_sets, extra_points=extra_points)
+        results = []
+        if names:
+            pred = clf.predict(np.asarray(q_lr), np.asarray(q_ap))
+            for i, name in enumerate(names):
+                results.append({
+                    "input": name, "label": str(pred.labels[i]), "Q_lr": q_lr[i],
+                    "Q_ap": q_ap[i], "confidence": float(pred.confidence[i]),
+                    "probabilities": {c: float(p) for c, p in
+                                      zip(clf.classes, pred.probabilities[i], strict=True)},
+                })
+        loo_report = _loo(clf) if loo else None
+        if as_json:
+            doc: object = results[0] if len(results) == 1 else results
+            if loo_report is not None:
+                doc = {"results": results, "leave_one_out": loo_report}
+            echo(json.dumps(doc, indent=2))
+        else:
+            echo(format_results(results, loo_report))
+
+
+def _labeled_set(spec: str, load_toml):
+    from ..errors import ParameterError
+
+    path, sep, label = spec.rpartition("=")
+    if not sep or not path or not label.strip():
+        raise ParameterError(f"--train: expected FILE.toml=LABEL, got {spec!r}")
+    return load_toml(Path(path)), label.strip()
+
+
+def _inputs(files: list[Path], subjects: list[str], points: Path | None):
+    """(names, Q_lr, Q_ap) of every input, all read and validated before any output."""
+    from ..asymmetry import asymmetry_factors
+    from ..classify import read_points_csv
+    from ..params import load_toml
+    from ..params import subject as make_subject
+
+    names: list[str] = []
+    q_lr: list[float] = []
+    q_ap: list[float] = []
+    sets = [(p.name, load_toml(p)) for p in files] + [(s, make_subject(s)) for s in subjects]
+    for name, ps in sets:
+        q = asymmetry_factors(ps)
+        names.append(name)
+        q_lr.append(float(q["Q_lr"]))
+        q_ap.append(float(q["Q_ap"]))
+    if points is not None:
+        df = read_points_csv(points)
+        names += list(df["name"])
+        q_lr += [float(x) for x in df["Q_lr"]]
+        q_ap += [float(x) for x in df["Q_ap"]]
+    return names, q_lr, q_ap
+
+
+def _loo(clf) -> dict:
+    res = clf.leave_one_out()
+    return {"accuracy": res.accuracy, "n_points": len(res.truth),
+            "points": [{"name": n, "label": str(t), "predicted": str(p),
+                        "confidence": float(c)}
+                       for n, t, p, c in zip(res.names, res.truth, res.predicted,
+                                             res.confidence, strict=True)]}
+
+
+def format_results(results: list[dict], loo: dict | None) -> str:
+    lines = []
+    if results:
+        width = max(5, *(len(r["input"]) for r in results))
+        lines.append(f"{'input':<{width}}  {'label':<10} {'(Q_lr, Q_ap)':<17} confidence")
+        for r in results:
+            lines.append(f"{r['input']:<{width}}  {r['label']:<10} "
+                         f"({r['Q_lr']:.3f}, {r['Q_ap']:.3f})   {r['confidence']:.3f}")
+    if loo is not None:
+        if lines:
+            lines.append("")
+        ok = sum(p["label"] == p["predicted"] for p in loo["points"])
+        lines.append(f"leave-one-out accuracy {loo['accuracy']:.3f} "
+                     f"({ok}/{loo['n_points']})")
+        for p in loo["points"]:
+            mark = "" if p["label"] == p["predicted"] else "  (wrong)"
+            lines.append(f"  {p['name']:<8} {p['label']:<10} -> {p['predicted']:<10} "
+                         f"{p['confidence']:.3f}{mark}")
+    return "\n".join(lines)
