@@ -125,7 +125,7 @@ def _cycles(z: np.ndarray, ptp: np.ndarray, hysteresis: float
     starts = rows * s + cols
     if starts.size == 0:
         nan = np.full((r, 1), np.nan)
-        return nan, nan, np.zeros(r, np.int64), np.full(r, np.nan)
+        return nan, nan, np.zeros(r, np.int64), np.full((r, 2), np.nan)
     seg_max = np.maximum.reduceat(flat, starts)
     same_row = np.append(rows[1:] == rows[:-1], False)
     dur = np.append(np.diff(t_cross), np.nan)

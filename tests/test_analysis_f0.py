@@ -1,0 +1,39 @@
+"""Short-clip f0 (issue 3 section 1): 30 samples at 4000 Hz, 1.5 to 3 cycles, within 2 %."""
+
+import numpy as np
+
+from vfensemble.analysis import short_clip_f0
+
+FS = 4000.0
+N = 30
+
+
+def glottal(t, f, ph):
+    s = np.sin(2 * np.pi * f * t + ph)
+    return 0.1 * (np.maximum(s, -0.4) + 0.3 * np.sin(4 * np.pi * f * t + 2 * ph + 0.5)) + 0.05
+
+
+def test_short_clips_within_two_percent():
+    rng = np.random.default_rng(7)
+    t = np.arange(N) / FS
+    truth, clips = [], []
+    for cycles in np.linspace(1.5, 3.0, 13):
+        f = cycles * FS / N
+        for ph in np.linspace(0, 2 * np.pi, 6, endpoint=False):
+            truth += [f, f, f]
+            clips += [np.sin(2 * np.pi * f * t + ph), glottal(t, f, ph),
+                      glottal(t, f, ph) + 0.002 * rng.standard_normal(N)]
+    f0, unc = short_clip_f0(np.array(clips), FS)  # vectorized over the leading axis
+    truth = np.array(truth)
+    assert f0.shape == truth.shape
+    assert np.max(np.abs(f0 / truth - 1)) < 0.02
+    assert np.all(unc >= 0) and np.all(np.isfinite(unc))
+    assert np.all(unc[1::3] > 0)  # a glottal clip does not fit a sum of 3 harmonics exactly
+
+
+def test_scalar_and_constant():
+    t = np.arange(N) / FS
+    f0, unc = short_clip_f0(np.cos(2 * np.pi * 250.0 * t), FS)
+    assert isinstance(f0, float) and abs(f0 - 250.0) < 1e-4
+    f0c, uncc = short_clip_f0(np.full(N, 3.0), FS)
+    assert np.isnan(f0c) and np.isinf(uncc)
