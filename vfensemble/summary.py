@@ -58,8 +58,16 @@ def summarize(result, member: int = 0, window_ms: float = 256.0) -> dict[str, An
             "peak_to_peak_cm": _num(np.ptp(tail[:, c])) if finite else None,
             "sustained": bool(sus[c]),
         }
+    regime, lr = None, None
+    if n_win >= 16:
+        from .analysis.regimes import classify_regimes
+
+        reg = classify_regimes(tail[None], result.fs_hz, np.array([diverged]))
+        regime, lr = str(reg.regime[0]), str(reg.lr_ratio[0])
     return {
         "channels": channels,
+        "regime": regime,
+        "lr_ratio": lr,
         "diverged": diverged,
         "diverged_at_ms": _num(result.diverged_at_ms[member]) if diverged else None,
         "window_ms": n_win * 1000.0 / result.fs_hz,

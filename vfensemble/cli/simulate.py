@@ -137,6 +137,8 @@ def format_summary(ps, summary: dict, out: Path) -> str:
     lines = [f"{ps.name or 'parameter set'}: n={ps.n}, body={ps.body}, aero={ps.aero}, "
              f"Ps={ps.Ps:g} g/(cm·ms²), dt={summary['dt_ms']:g} ms, "
              f"{summary['duration_ms']:g} ms at {summary['fs_hz']:g} Hz"]
+    if summary["regime"]:
+        lines.append(f"regime: {summary['regime']}, left:right {summary['lr_ratio'] or '-'}")
     if summary["diverged"]:
         lines.append(f"DIVERGED at {summary['diverged_at_ms']:.3f} ms")
     lines.append(f"{'channel':<15} {'f0 (Hz)':>9} {'A0 (cm)':>9} {'p-p (cm)':>9}  sustained")
