@@ -71,10 +71,16 @@ def inspect(
 def recording_summary(path: Path) -> dict:
     """{"file", "entities": {path: {"rows", "components", "time_s", "sample"}},
     "time_s": [lo, hi]} with time in seconds (Rerun stores whole nanoseconds)."""
+    import warnings
+
     from ..recording import inspect_recording
 
     try:
-        raw = inspect_recording(path)
+        # A file without footer reads by a whole-file scan; rerun warns about it on stderr,
+        # which would break the one-line error contract for a truncated file.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            raw = inspect_recording(path)
     except (RuntimeError, ValueError, OSError) as exc:
         raise fail(f"{path}: not a readable Rerun recording ({_first_line(exc)})") from None
     entities = {}
