@@ -147,3 +147,18 @@ def test_bad_input_names_field_and_value():
         factors_from_arrays(np.ones((3, 2, 3)), np.ones((3, 2, 3)))
     with pytest.raises(ParameterError, match="expected a ParameterSet"):
         asymmetry_factors(42)
+
+
+def test_random_ensemble_matches_the_definitions_literally():
+    # eqs. 5.11-5.13 written with numpy reductions, against the loop-based implementation.
+    rng = np.random.default_rng(11)
+    m = rng.uniform(0.5, 2.0, (500, 2, 2, 5))
+    k = rng.uniform(0.5, 2.0, (500, 2, 2, 5))
+    q = factors_from_arrays(m, k)
+    for x, lr, ap in ((m, "Qm_lr", "Qm_ap"), (k, "Qk_lr", "Qk_ap")):
+        sums = x.sum(axis=(-2, -1))
+        np.testing.assert_allclose(q[lr], sums.max(-1) / sums.min(-1), rtol=1e-14)
+        np.testing.assert_array_equal(q[ap], (x.max(-1) / x.min(-1)).max(axis=(-2, -1)))
+    np.testing.assert_array_equal(q["Q_lr"], np.maximum(q["Qm_lr"], q["Qk_lr"]))
+    np.testing.assert_array_equal(q["Q_ap"], np.maximum(q["Qm_ap"], q["Qk_ap"]))
+    assert np.all(q["Q_lr"] >= 1.0) and np.all(q["Q_ap"] >= 1.0)

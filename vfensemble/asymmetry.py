@@ -28,8 +28,10 @@ def lr_factor(x: np.ndarray) -> np.ndarray:
 
     `x` has shape (..., 2, 2, n), positive; returns shape (...), >= 1.
     """
-    per_fold = np.asarray(x, dtype=np.float64).sum(axis=(-2, -1))  # (..., 2)
-    return per_fold.max(axis=-1) / per_fold.min(axis=-1)
+    x = np.asarray(x, dtype=np.float64)
+    per_fold = _reduce_small_axes(np.add, x.reshape(x.shape[:-2] + (-1,)))  # (..., 2)
+    return np.maximum(per_fold[..., 0], per_fold[..., 1]) / np.minimum(
+        per_fold[..., 0], per_fold[..., 1])
 
 
 def ap_factor(x: np.ndarray) -> np.ndarray:
@@ -38,8 +40,8 @@ def ap_factor(x: np.ndarray) -> np.ndarray:
     `x` has shape (..., 2, 2, n), positive; returns shape (...), >= 1 (1 when n = 1).
     """
     x = np.asarray(x, dtype=np.float64)
-    per_layer = x.max(axis=-1) / x.min(axis=-1)  # (..., 2, 2)
-    return per_layer.max(axis=(-2, -1))
+    per_layer = _reduce_small_axes(np.maximum, x) / _reduce_small_axes(np.minimum, x)
+    return _reduce_small_axes(np.maximum, per_layer.reshape(per_layer.shape[:-2] + (-1,)))
 
 
 def factors_from_arrays(m: np.ndarray, k: np.ndarray) -> dict[str, np.ndarray]:
@@ -89,6 +91,15 @@ def factor_rows(sets: Any, names: list[str] | None = None) -> list[dict[str, Any
         names = names or list(sets.names)
         rows = [{k: float(q[k][i]) for k in FACTOR_NAMES} for i in range(len(names))]
     return [{"name": name, **row} for name, row in zip(names, rows, strict=True)]
+
+
+def _reduce_small_axes(ufunc: np.ufunc, x: np.ndarray) -> np.ndarray:
+    """`ufunc.reduce` over the last axis, as a loop over its few entries: numpy's reductions
+    over a short, strided last axis are 3-5x slower for 10^6 ensemble members."""
+    out = x[..., 0].copy()
+    for i in range(1, x.shape[-1]):
+        ufunc(out, x[..., i], out=out)
+    return out
 
 
 def _check(name: str, x: np.ndarray) -> np.ndarray:
