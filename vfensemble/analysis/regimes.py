@@ -7,8 +7,9 @@ channels, and processed in chunks of members to bound memory.
 Per member, in this order:
 
 1. `diverged`: flagged by the simulation, or a non-finite value, or |edge| > `max_abs`.
-2. `damped`: no sustained vibration: the largest channel peak-to-peak of the last half of the
-   window is below `damp_ratio` × that of the first half (default 0.8: a limit cycle keeps
+2. `damped`: no sustained vibration: the largest channel peak-to-peak of the last third of
+   the window is below `damp_ratio` × that of the middle third (the first third may still
+   hold the start transient; default 0.8: a limit cycle keeps
    ≈ 1, a decaying oscillation falls), or below the absolute floor `floor` (default 1e-4, in
    the edges' units: 1 µm for cm).
 3. Poincaré section per channel: upward crossings of the channel's mid-range level (half
@@ -259,9 +260,11 @@ def _classify_chunk(x: np.ndarray, fs_hz: float, diverged: np.ndarray | None,
     if diverged is not None:
         div |= np.asarray(diverged, dtype=bool)
     x = np.where(div[:, None, None], 0.0, x)
-    half = s // 2
-    ptp_prev = np.ptp(x[:, :half], axis=1).max(axis=1)
-    ptp_last = np.ptp(x[:, half:], axis=1).max(axis=1)
+    # Last third against the middle third: the first third of a tail window may still hold
+    # the start transient (P2 settles on a small limit cycle only after ~80 ms).
+    third = s // 3
+    ptp_prev = np.ptp(x[:, s - 2 * third:s - third], axis=1).max(axis=1)
+    ptp_last = np.ptp(x[:, s - third:], axis=1).max(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         ptp_ratio = np.where(ptp_prev > 0, ptp_last / ptp_prev, 0.0)
     damped = ~div & ((ptp_last < damp_ratio * ptp_prev) | (ptp_last < floor))
