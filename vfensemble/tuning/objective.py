@@ -1,0 +1,354 @@
+"""The tuning objective: a population of parameter sets against one experimental waveform.
+
+One call simulates a whole ensemble in one kernel launch and compares every member with the
+experiment after alignment (MODEL.md section 3: one delay for all channels, unbiased
+cross-correlation), giving the thesis' error variables (MODEL.md section 4):
+
+- f̃ = (1/C) Σ ([f0]_exp − [f0]_model) (Hz), first harmonics by the interpolated FFT
+  (thesis eqs. 5.1-5.4);
+- h̃ = [h]_exp − [h]_model per channel (cm), h the mean peak-to-peak over cycles (eq. 4.6);
+- Ã = [A0]_exp − [A0]_model per channel (cm);
+
+and, for the global search, an aligned time-domain error (rms of the difference, cm) and a
+spectral error (L2 distance of the amplitude spectra, cm, rms over channels), the L/R phase
+differences of the first harmonics and the closed fraction of each segment.
+
+[choice] In the population search the FFT length is the aligned common window (at most the
+experiment's length: 512 samples for 256 ms at 2000 Hz), so the barycenter formulas apply
+without zero-padding; the final report recomputes the thesis' numbers with
+`analysis.error_variables` at the thesis' FFT length.
+
+Short clips (fewer than 3 cycles, e.g. BAGLS: 30 frames at 4000 fps): the interpolated FFT
+cannot resolve them, so f0 comes from `analysis.short_clip_f0`, A0 and phase from a
+least-squares sinusoid at that f0, and h from the peak-to-peak of the clip when it holds
+fewer than two closures.
+
+Objective (dimensionless, smaller is better; tolerances ε_f, ε_h, ε_A of the thesis):
+J = (f̃/ε_f)² + mean_c (h̃_c/ε_h)² + mean_c (Ã_c/ε_A)² + (e_time/ε_A)² + (e_spec/ε_A)².
+Members that do not sustain vibration (diverged, decaying, or with no first harmonic) get
+J = 1e4 (2 − min(p/p_exp, 1)), p the model's peak-to-peak: worse than any vibrating member,
+still graded towards vibration.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..analysis import align, amplitude_spectrum, interpolated_fft, short_clip_f0
+from ..analysis.comparison import peak_to_peak_h
+from ..ensemble import Ensemble
+from ..errors import SpecError
+from ..params import ParameterSet
+from ..simulate import simulate
+from ..waveform import Waveform
+
+PENALTY = 1e4
+CLOSED_FRACTION = 0.02  # a segment is closed where its gap is below 2 % of its largest gap
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """ε_f (Hz), ε_h and ε_A (cm) of the thesis' fine stage (MODEL.md section 4)."""
+
+    f_hz: float = 1.0
+    h_cm: float = 0.01
+    a_cm: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("f_hz", "h_cm", "a_cm"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise SpecError(f"tolerance {name} = {v!r} must be a finite number > 0")
+
+
+@dataclass(frozen=True)
+class Lengths:
+    """Simulated time, experiment window and FFT length of a stage (thesis chapter 4)."""
+
+    name: str
+    sim_ms: float
+    exp_ms: float
+    n_fft: int
+    transient_ms: float  # model samples dropped before the comparison (onset)
+
+
+COARSE = Lengths("coarse", 90.0, 64.0, 128, 20.0)
+FINE = Lengths("fine", 280.0, 256.0, 512, 20.0)
+SHORT_TRANSIENT_MS = 40.0  # short clips: the model must be past its onset
+
+
+def adapt(spec: Lengths, target: Waveform) -> Lengths:
+    """The stage's lengths, shortened to a shorter experiment (the same margin for the delay
+    and the same onset dropped) and with the FFT length of the window actually used."""
+    dur_ms = target.data.shape[0] * 1000.0 / target.fs_hz
+    if dur_ms >= spec.exp_ms:
+        return spec
+    margin = spec.sim_ms - spec.exp_ms - spec.transient_ms
+    short = dur_ms * target.fs_hz / 1000.0 < 64
+    transient = SHORT_TRANSIENT_MS if short else spec.transient_ms
+    # A short clip needs a period of slack on either side for the delay search.
+    margin = max(margin, 12.0) if short else margin
+    n = target.data.shape[0]
+    return Lengths(f"{spec.name} (adapted)", transient + dur_ms + margin, dur_ms,
+                   min(spec.n_fft, n), transient)
+
+
+@dataclass
+class Evaluation:
+    """Per-member results of one objective call (N members, C channels, n segments)."""
+
+    objective: np.ndarray  # (N,)
+    sustained: np.ndarray  # (N,) bool
+    f_tilde_hz: np.ndarray  # (N,)
+    h_tilde_cm: np.ndarray  # (N, C)
+    a_tilde_cm: np.ndarray  # (N, C)
+    time_rms_cm: np.ndarray  # (N,)
+    spectral_cm: np.ndarray  # (N,)
+    phase_lr_err_deg: np.ndarray  # (N, n): model − exp L/R phase difference, wrapped
+    closed_err: np.ndarray  # (N, n): model − exp closed fraction per segment
+    delay_ms: np.ndarray  # (N,)
+    exp_f0_hz: np.ndarray  # (N, C)
+    model_f0_hz: np.ndarray  # (N, C)
+    exp_a0_cm: np.ndarray
+    model_a0_cm: np.ndarray
+    exp_h_cm: np.ndarray
+    model_h_cm: np.ndarray
+    aligned_model: np.ndarray | None = None  # (N, L, C) when requested
+    aligned_exp: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return self.objective.shape[0]
+
+    def best(self) -> int:
+        return int(np.argmin(self.objective))
+
+    def within(self, tol: Tolerances) -> np.ndarray:
+        """Members meeting all three thesis tolerances."""
+        return (self.sustained & (np.abs(self.f_tilde_hz) <= tol.f_hz)
+                & (np.nanmax(np.abs(self.h_tilde_cm), axis=1) <= tol.h_cm)
+                & (np.nanmax(np.abs(self.a_tilde_cm), axis=1) <= tol.a_cm))
+
+    def row(self, i: int) -> dict:
+        """Member i's error variables as plain floats and lists (for report.json)."""
+        def lst(a: np.ndarray) -> list:
+            return [None if not np.isfinite(v) else float(v) for v in a[i]]
+        return {
+            "objective": float(self.objective[i]),
+            "sustained": bool(self.sustained[i]),
+            "f_err_hz": float(self.f_tilde_hz[i]),
+            "h_err_max_cm": float(np.nanmax(np.abs(self.h_tilde_cm[i]))),
+            "A_err_max_cm": float(np.nanmax(np.abs(self.a_tilde_cm[i]))),
+            "h_err_cm": lst(self.h_tilde_cm), "A_err_cm": lst(self.a_tilde_cm),
+            "time_rms_cm": float(self.time_rms_cm[i]),
+            "spectral_cm": float(self.spectral_cm[i]),
+            "phase_lr_err_deg": lst(self.phase_lr_err_deg),
+            "closed_fraction_err": lst(self.closed_err),
+            "delay_ms": float(self.delay_ms[i]),
+            "exp_f0_hz": lst(self.exp_f0_hz), "model_f0_hz": lst(self.model_f0_hz),
+            "exp_A0_cm": lst(self.exp_a0_cm), "model_A0_cm": lst(self.model_a0_cm),
+            "exp_h_cm": lst(self.exp_h_cm), "model_h_cm": lst(self.model_h_cm),
+        }
+
+
+@dataclass
+class Tracker:
+    """What every objective call of one tune shares: members evaluated, the clock, the
+    per-call history (for the recording) and the hook called on each improvement."""
+
+    budget: int | None = None
+    on_improve: Callable[[ParameterSet, dict, str], None] | None = None
+    members: int = 0
+    calls: int = 0
+    t0: float = field(default_factory=time.perf_counter)
+    history: list[dict] = field(default_factory=list)
+
+    @property
+    def remaining(self) -> float:
+        return np.inf if self.budget is None else self.budget - self.members
+
+    @property
+    def wall_s(self) -> float:
+        return time.perf_counter() - self.t0
+
+
+class Objective:
+    """J and the error variables of ensembles against `target` on one stage's lengths."""
+
+    def __init__(self, target: Waveform, lengths: Lengths, tol: Tolerances,
+                 tracker: Tracker, dt_ms: float | None = None) -> None:
+        self.lengths = adapt(lengths, target)
+        self.fs = float(target.fs_hz)
+        n_exp = int(round(self.lengths.exp_ms * self.fs / 1000.0))
+        self.exp = np.asarray(target.data, dtype=np.float64)[:n_exp]
+        self.tol = tol
+        self.tracker = tracker
+        self.dt_ms = dt_ms
+        self.skip = int(round(self.lengths.transient_ms * self.fs / 1000.0))
+        cycles = _cycles_in(self.exp, self.fs)
+        self.short = cycles < 3.0
+        self.best_j = np.inf
+        self.best_set: ParameterSet | None = None
+        # Every member evaluated (values, J): the near-optimal ones give the uncertainty.
+        self.archive_values: list[np.ndarray] = []
+        self.archive_j: list[np.ndarray] = []
+
+    def archive(self) -> tuple[np.ndarray, np.ndarray]:
+        """(values (M, P), J (M,)) of every member this objective evaluated."""
+        if not self.archive_j:
+            return np.zeros((0, 0)), np.zeros(0)
+        return np.concatenate(self.archive_values), np.concatenate(self.archive_j)
+
+    @property
+    def exp_ptp(self) -> float:
+        return float(np.ptp(self.exp, axis=0).max())
+
+    def __call__(self, ens: Ensemble, stage: str = "", keep_aligned: bool = False
+                 ) -> Evaluation:
+        res = simulate(ens, duration_ms=self.lengths.sim_ms, dt_ms=self.dt_ms,
+                       fs_hz=self.fs)
+        model = res.edges[:, self.skip:]
+        ev = self.compare(model, res.diverged, keep_aligned)
+        tr = self.tracker
+        tr.members += len(ens)
+        tr.calls += 1
+        self.archive_values.append(ens.values.copy())
+        self.archive_j.append(ev.objective.copy())
+        i = ev.best()
+        improved = ev.objective[i] < self.best_j
+        if improved:
+            self.best_j = float(ev.objective[i])
+            self.best_set = ens.member(i)
+        tr.history.append({"call": tr.calls, "stage": stage, "lengths": self.lengths.name,
+                           "members": len(ens), "members_total": tr.members,
+                           "wall_s": tr.wall_s, "best_objective": float(ev.objective[i]),
+                           "stage_best_objective": self.best_j, "improved": bool(improved)})
+        if improved and tr.on_improve is not None:
+            tr.on_improve(self.best_set, ev.row(i), stage)
+        return ev
+
+    def compare(self, model: np.ndarray, diverged: np.ndarray, keep_aligned: bool = False
+                ) -> Evaluation:
+        """Error variables of `model` (N, samples, C) against the experiment."""
+        n_mem, _, c = model.shape
+        nseg = c // 2
+        finite = np.isfinite(model).all(axis=(1, 2)) & ~np.asarray(diverged, dtype=bool)
+        safe = np.where(finite[:, None, None], model, 0.0)
+        half = safe.shape[1] // 2
+        p1 = np.ptp(safe[:, :half], axis=1).max(axis=1)
+        p2 = np.ptp(safe[:, half:], axis=1).max(axis=1)
+        ok = finite & (p2 >= 0.8 * p1) & (p2 > 1e-4)
+        nan = np.full((n_mem, c), np.nan)
+        out = Evaluation(
+            objective=PENALTY * (2.0 - np.minimum(p2 / max(self.exp_ptp, 1e-12), 1.0)),
+            sustained=np.zeros(n_mem, bool), f_tilde_hz=np.full(n_mem, np.nan),
+            h_tilde_cm=nan.copy(), a_tilde_cm=nan.copy(), time_rms_cm=np.full(n_mem, np.nan),
+            spectral_cm=np.full(n_mem, np.nan), phase_lr_err_deg=np.full((n_mem, nseg), np.nan),
+            closed_err=np.full((n_mem, nseg), np.nan), delay_ms=np.full(n_mem, np.nan),
+            exp_f0_hz=nan.copy(), model_f0_hz=nan.copy(), exp_a0_cm=nan.copy(),
+            model_a0_cm=nan.copy(), exp_h_cm=nan.copy(), model_h_cm=nan.copy())
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            return out
+        max_lag = max(2, min(self.exp.shape[0], model.shape[1]) // (2 if self.short else 4))
+        al = align(self.exp, safe[idx], self.fs, max_lag=max_lag)
+        e_w, m_w = al.exp, al.model
+        fe, ae, pe = self._harmonics(e_w)
+        fm, am, pm = self._harmonics(m_w)
+        he = self._h(e_w, fe)
+        hm = self._h(m_w, fm)
+        vib = np.isfinite(fm).all(axis=1)
+        f_t = np.mean(fe - fm, axis=1)
+        h_t, a_t = he - hm, ae - am
+        t_rms = np.sqrt(np.mean((e_w - m_w) ** 2, axis=(1, 2)))
+        _, se, _ = amplitude_spectrum(e_w, self.fs, axis=-2)
+        _, sm, _ = amplitude_spectrum(m_w, self.fs, axis=-2)
+        spec = np.sqrt(np.sum((se - sm) ** 2, axis=1).mean(axis=1))
+        d_ph = _phase_lr(pm, nseg) - _phase_lr(pe, nseg)
+        d_ph = np.degrees(np.angle(np.exp(1j * d_ph)))
+        d_cl = _closed_fraction(m_w) - _closed_fraction(e_w)
+        tol = self.tol
+        j = ((f_t / tol.f_hz) ** 2 + np.nanmean((h_t / tol.h_cm) ** 2, axis=1)
+             + np.nanmean((a_t / tol.a_cm) ** 2, axis=1) + (t_rms / tol.a_cm) ** 2
+             + (spec / tol.a_cm) ** 2)
+        good = vib & np.isfinite(j)
+        sel = idx[good]
+        out.objective[sel] = j[good]
+        out.sustained[sel] = True
+        for name, val in (("f_tilde_hz", f_t), ("h_tilde_cm", h_t), ("a_tilde_cm", a_t),
+                          ("time_rms_cm", t_rms), ("spectral_cm", spec),
+                          ("phase_lr_err_deg", d_ph), ("closed_err", d_cl),
+                          ("delay_ms", al.delay_ms), ("exp_f0_hz", fe), ("model_f0_hz", fm),
+                          ("exp_a0_cm", ae), ("model_a0_cm", am), ("exp_h_cm", he),
+                          ("model_h_cm", hm)):
+            getattr(out, name)[idx] = val
+        if keep_aligned:
+            out.aligned_model = np.full((n_mem,) + m_w.shape[1:], np.nan)
+            out.aligned_exp = np.full((n_mem,) + e_w.shape[1:], np.nan)
+            out.aligned_model[idx] = m_w
+            out.aligned_exp[idx] = e_w
+        return out
+
+    def _harmonics(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """First-harmonic (f0 Hz, A0, phase rad) of (N, L, C), each (N, C)."""
+        if not self.short:
+            h = interpolated_fft(x, self.fs, axis=-2)
+            return h.f0_hz, h.a0, h.phi0
+        xc = np.moveaxis(x, -1, -2)  # (N, C, L)
+        f, _ = short_clip_f0(xc, self.fs, fmin_hz=50.0, fmax_hz=min(1000.0, 0.45 * self.fs))
+        a, ph = sinusoid_fit(xc, np.asarray(f), self.fs)
+        return np.asarray(f), a, ph
+
+    def _h(self, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
+        """h (eq. 4.6) per member and channel; the clip's peak-to-peak where it holds fewer
+        than one complete cycle between closures."""
+        out = np.empty(x.shape[0:1] + x.shape[2:])
+        for i in range(x.shape[0]):
+            f = float(np.nanmedian(f0[i])) if np.isfinite(f0[i]).any() else np.nan
+            h = peak_to_peak_h(x[i], self.fs, f) if np.isfinite(f) else np.full(x.shape[2],
+                                                                               np.nan)
+            out[i] = np.where(np.isfinite(h), h, np.ptp(x[i], axis=0))
+        return out
+
+
+def _cycles_in(x: np.ndarray, fs_hz: float) -> float:
+    """Cycles of the fundamental in the experiment (short-clip fit of its largest channel)."""
+    ch = int(np.argmax(np.ptp(x, axis=0)))
+    seg = x[: min(x.shape[0], 512), ch]
+    f, _ = short_clip_f0(seg, fs_hz, fmin_hz=50.0, fmax_hz=min(1000.0, 0.45 * fs_hz))
+    return float(f) * x.shape[0] / fs_hz if np.isfinite(f) else 0.0
+
+
+def sinusoid_fit(x: np.ndarray, f_hz: np.ndarray, fs_hz: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Amplitude and cosine phase (rad, at the first sample) of the least-squares sinusoid
+    at `f_hz` (...) with an offset, for `x` (..., L); NaN where f is not finite."""
+    t = np.arange(x.shape[-1]) / fs_hz
+    f = np.where(np.isfinite(f_hz), f_hz, 100.0)
+    w = 2.0 * np.pi * f[..., None] * t
+    basis = np.stack([np.ones_like(w), np.cos(w), np.sin(w)], axis=-1)  # (..., L, 3)
+    gram = np.einsum("...li,...lj->...ij", basis, basis)
+    rhs = np.einsum("...li,...l->...i", basis, x)
+    coef = np.linalg.solve(gram, rhs[..., None])[..., 0]
+    amp = np.hypot(coef[..., 1], coef[..., 2])
+    # x ≈ a cos wt + b sin wt = A cos(wt − atan2(b, a)): numpy's DFT phase convention.
+    phase = -np.arctan2(coef[..., 2], coef[..., 1])
+    bad = ~np.isfinite(f_hz)
+    return np.where(bad, np.nan, amp), np.where(bad, np.nan, phase)
+
+
+def _phase_lr(phase: np.ndarray, nseg: int) -> np.ndarray:
+    """φ(e^L_i) − φ(e^R_i) per segment (rad) from the channel phases (N, 2n): the left
+    excursion is −y^L, a phase shift of π."""
+    return phase[:, :nseg] + np.pi - phase[:, nseg:]
+
+
+def _closed_fraction(x: np.ndarray) -> np.ndarray:
+    """Fraction of samples with segment i closed, (N, n), for x (N, L, 2n)."""
+    nseg = x.shape[-1] // 2
+    gap = x[..., nseg:] - x[..., :nseg]
+    top = np.maximum(gap.max(axis=1, keepdims=True), 1e-12)
+    return (gap <= CLOSED_FRACTION * top).mean(axis=1)
