@@ -16,6 +16,9 @@ z = (log Q_lr, log Q_ap). Why this, for 14 points:
   small ridge (0.01² in log units, about 1 % in Q) that keeps every covariance positive
   definite.
 - Equal class priors: the thesis cohort is not an epidemiological sample.
+Leave-one-out on the 14 subjects: 10/14 (P1 -> nodule, N1 -> healthy, N2 -> polyp,
+U1 -> healthy). For the record, alpha = 0, 0.25, 0.5, 0.75, 1 give 9, 10, 10, 12, 11 of 14;
+picking alpha by that number would make the reported accuracy optimistic, so it stays 0.5.
 The result is a posterior probability for every class at any point, hence explicit
 regions with boundaries (where the two largest posteriors are equal, `margin` = 0) that
 can be evaluated on any grid. `confidence` is the largest posterior.
