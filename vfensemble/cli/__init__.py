@@ -8,8 +8,10 @@ from . import asymmetry as _asymmetry  # noqa: F401
 from . import bench as _bench  # noqa: F401
 from . import classify as _classify  # noqa: F401
 from . import extract as _extract  # noqa: F401
+from . import map as _map  # noqa: F401
 from . import review as _review  # noqa: F401
 from . import simulate as _simulate  # noqa: F401
+from . import sweep as _sweep  # noqa: F401
 from ._app import app
 
 

@@ -1,0 +1,74 @@
+"""`vfensemble map`: maps of a sweep folder (or of a spec, swept first)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ._app import app, echo, fail, guarded
+
+
+@app.command("map")
+def map_command(
+    sweep_dir: Annotated[Path | None, typer.Argument(
+        help="A sweep folder written by `vfensemble sweep`.")] = None,
+    spec: Annotated[Path | None, typer.Option(
+        "--spec", help="Sweep this spec first (into OUT/sweep, resuming a sweep of the same "
+        "spec there).")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("recordings"),
+    workers: Annotated[int | None, typer.Option(
+        "--workers", help="With --spec: a Dask LocalCluster of N workers.")] = None,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", help="With --spec: an existing Dask cluster.")] = None,
+) -> None:
+    """Write map.png, map.svg, cells.parquet, axis_cells.parquet and map.rrd."""
+    with guarded():
+        from ..sweep import SweepError, load_spec, read_members, read_spec, run_sweep
+        from ..sweep.run import missing_shards
+        from .sweep import format_run, parallel_options
+
+        if (sweep_dir is None) == (spec is None):
+            raise fail("give a SWEEP_DIR or --spec SPEC.toml (one of them)")
+        lines = []
+        if spec is not None:
+            parallel_options(workers, scheduler)
+            sp = load_spec(spec)
+            sweep_dir = out / "sweep"
+            if workers is None and scheduler is None:
+                from ..kernels import init
+
+                init("cpu")
+            summary = run_sweep(sp, sweep_dir, resume=True, workers=workers,
+                                scheduler=scheduler)
+            lines.append(format_run(sp, sweep_dir, summary))
+        sp = read_spec(sweep_dir)
+        missing = missing_shards(sweep_dir, sp)
+        if missing:
+            raise SweepError(f"{sweep_dir}: {len(missing)} of {sp.n_shards} shards unfinished "
+                             f"(first: {missing[0]}); run `vfensemble sweep --resume` first")
+        members = read_members(sweep_dir)
+        lines.append(write_all(sp, members, out))
+        echo("\n".join(lines))
+
+
+def write_all(sp, members, out: Path) -> str:
+    from ..analysis.regimes import REGIMES
+    from ..recording.maps import write_maps_recording
+    from ..sweep.maps import REGIME_COLORS, build_maps, write_maps
+
+    maps = build_maps(members, sp)
+    write_maps(maps, out)
+    write_maps_recording(out / "map.rrd", maps, members, regime_names=REGIMES,
+                         regime_colors=REGIME_COLORS)
+    cells = maps.plane.cells
+    filled = cells[cells["n_members"] > 0]
+    counts = members["regime"].value_counts()
+    regimes = ", ".join(f"{r} {int(counts[r])}" for r in REGIMES if r in counts)
+    by_label = filled.groupby("label")["sustained_fraction"].mean()
+    labels = ", ".join(f"{k} {v:.2f}" for k, v in by_label.items())
+    return (f"map {sp.name}: {len(members)} members, {len(filled)} of {len(cells)} plane cells "
+            f"filled; sustained fraction {members['sustained'].mean():.3f}\n"
+            f"regimes: {regimes}\nmean sustained fraction by classifier region: {labels}\n"
+            f"wrote {out}/map.png, map.svg, cells.parquet, axis_cells.parquet, map.rrd")

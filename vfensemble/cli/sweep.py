@@ -1,0 +1,59 @@
+"""`vfensemble sweep`: run a sweep spec into a folder of Parquet shards."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ._app import app, echo, guarded
+
+
+def parallel_options(workers: int | None, scheduler: str | None) -> None:
+    from ..sweep import SweepError
+
+    if workers is not None and scheduler is not None:
+        raise SweepError("give either --workers or --scheduler, not both")
+    if workers is not None and workers < 1:
+        raise SweepError(f"--workers = {workers} must be >= 1")
+    if scheduler is not None and not scheduler.startswith(("tcp://", "tls://", "inproc://")):
+        raise SweepError(f"--scheduler = {scheduler!r}: expected an address like "
+                         f"tcp://HOST:PORT")
+
+
+def format_run(spec, out: Path, summary: dict) -> str:
+    rate = summary["members_per_s"]
+    return (f"sweep {spec.name}: {spec.members} members in {spec.n_shards} shards "
+            f"({summary['shards_resumed']} already done); ran {summary['members']} members "
+            f"in {summary['wall_s']:.1f} s ({rate or 0:.0f} members/s; kernel "
+            f"{summary['kernel_s']:.1f} s, analysis {summary['analysis_s']:.1f} s, IO "
+            f"{summary['io_s']:.2f} s)\nwrote {out}/spec.json, shards/, sweep.json")
+
+
+@app.command()
+def sweep(
+    spec: Annotated[Path, typer.Argument(help="Sweep spec TOML (datasets/sweeps/README.md).")],
+    out: Annotated[Path, typer.Option("--out", help="Sweep folder.")] = Path("sweeps/out"),
+    resume: Annotated[bool, typer.Option(
+        "--resume", help="Continue an interrupted sweep in --out (same spec only).")] = False,
+    workers: Annotated[int | None, typer.Option(
+        "--workers", help="Run on a Dask LocalCluster of N worker processes.")] = None,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", help="Run on an existing Dask cluster (tcp://HOST:PORT).")] = None,
+    threads: Annotated[int | None, typer.Option(
+        "--threads", help="Taichi CPU threads per process.")] = None,
+) -> None:
+    """Simulate every member of SPEC in shards; one Parquet file per shard in --out."""
+    with guarded():
+        from ..sweep import load_spec, run_sweep
+
+        parallel_options(workers, scheduler)
+        sp = load_spec(spec)
+        if workers is None and scheduler is None:
+            from ..kernels import init
+
+            init("cpu", threads)
+        summary = run_sweep(sp, out, resume=resume, workers=workers, scheduler=scheduler,
+                            threads=threads)
+        echo(format_run(sp, out, summary))
