@@ -23,10 +23,10 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from vfensemble.analysis.spectra import interpolated_fft
+from vfensemble.ensemble import Ensemble
 from vfensemble.params import nominal, subject
 from vfensemble.reference import Reference
 from vfensemble.simulate import initial_state, simulate
-from vfensemble.ensemble import Ensemble
 
 DTS = (0.02, 0.01, 0.005, 0.0025, 0.001)
 FS = 2000.0
@@ -56,7 +56,10 @@ def main() -> None:
     cases = [("nominal", "global"), ("nominal", "segment"), ("H1", "global"),
              ("H1", "segment"), ("P1", "global"), ("N1", "global"), ("U4", "global"),
              ("U4", "segment")]
-    limit_cycles = [("nominal", "segment"), ("H1", "segment"), ("U4", "segment")]
+    # Sets on a clean limit cycle at every dt (benchmarks/regimes_table.py): the others are
+    # irregular, and their long-time frequencies differ between correct integrators.
+    limit_cycles = [("nominal", "segment"), ("H1", "global"), ("N3", "global"),
+                    ("U4", "global"), ("U4", "segment")]
     if args.quick:
         cases = cases[:3]
         limit_cycles = limit_cycles[:1]

@@ -608,7 +608,8 @@ def to_toml(ps: ParameterSet, info: dict[str, Any] | None = None) -> str:
     if info:
         lines += ["", "[info]"]
         for key, val in info.items():
-            lines.append(f"{key} = {_toml_value(np.asarray(val)) if not isinstance(val, str) else repr(val)}")
+            text = repr(val) if isinstance(val, str) else _toml_value(np.asarray(val))
+            lines.append(f"{key} = {text}")
     return "\n".join(lines) + "\n"
 
 

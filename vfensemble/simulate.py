@@ -49,9 +49,9 @@ class SimulationResult:
 
     def waveform(self, i: int = 0, source: str = "") -> Waveform:
         """Member i in the project's waveform format (cm)."""
+        source = source or f"vfensemble simulate: {self.ensemble.names[i]}"
         return Waveform(self.time_ms.copy(), self.edges[i].copy(), list(self.channels),
-                        self.fs_hz, "cm", source or f"vfensemble simulate: {self.ensemble.names[i]}",
-                        {"dt_ms": self.dt_ms})
+                        self.fs_hz, "cm", source, {"dt_ms": self.dt_ms})
 
 
 def initial_state(ens: Ensemble, x0_cover_cm: float = X0_COVER_CM,

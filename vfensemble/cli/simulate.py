@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 
 import typer
@@ -10,24 +10,24 @@ import typer
 from ._app import app, echo, fail, guarded
 
 
-class PresetName(str, Enum):
+class PresetName(StrEnum):
     two_mass = "two-mass"
     three_mass = "three-mass"
     multi_mass = "multi-mass"
     seven_mass = "seven-mass"
 
 
-class AeroMode(str, Enum):
+class AeroMode(StrEnum):
     global_ = "global"
     segment = "segment"
 
 
-class BodyMode(str, Enum):
+class BodyMode(StrEnum):
     moving = "moving"
     fixed = "fixed"
 
 
-class Arch(str, Enum):
+class Arch(StrEnum):
     cpu = "cpu"
     cuda = "cuda"
 

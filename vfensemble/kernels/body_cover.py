@@ -12,10 +12,9 @@ coefficients (b = 2ζ√(mk), thesis eqs. 4.2-4.4) by `constants()`.
 """
 
 
+import warnings
 from dataclasses import dataclass
 from functools import cache
-
-import warnings
 
 import numpy as np
 

@@ -98,13 +98,15 @@ def inspect_recording(path: str | Path) -> dict[str, dict[str, Any]]:
         for b in batches:
             e["rows"] += b.num_rows
             for name in b.schema.names:
-                if name in ("time", "sample", "log_time", "log_tick") or name.startswith("rerun.controls"):
+                index_col = name in ("time", "sample", "log_time", "log_tick")
+                if index_col or name.startswith("rerun.controls"):
                     if name in ("time", "sample") and b.num_rows:
                         col = b.column(name)
                         vals = col.cast("int64").to_numpy(zero_copy_only=False)
                         lo, hi = int(vals.min()), int(vals.max())
                         old = e["timelines"].get(name)
-                        e["timelines"][name] = (min(lo, old[0]), max(hi, old[1])) if old else (lo, hi)
+                        span = (min(lo, old[0]), max(hi, old[1])) if old else (lo, hi)
+                        e["timelines"][name] = span
                     continue
                 e["components"].add(name)
     for e in info.values():
