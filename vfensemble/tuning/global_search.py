@@ -1,0 +1,198 @@
+"""Global search: CMA-ES in numpy over bounded factors, one ensemble launch per generation
+(issue 5 section 3).
+
+Search space (`space(base)`), relative to a base set, each coordinate scaled to [0, 1]:
+cover mass m, body-cover stiffness k, chain stiffness κ (anchors included) and collision
+stiffness c per fold and segment (shared by both layers, as in Appendix A) as log-factors in
+[1/2, 2] (c, κ_s in [1/3, 3]); coupling κ_s per fold and segment; a shift of the rest
+positions d per fold and segment (both layers, ±0.02 cm); Ps as a log-factor in [1/2, 2].
+The base set sits at the centre (0.5) of every coordinate. Boundaries: mirror reflection.
+
+CMA-ES after Hansen (2016, "The CMA Evolution Strategy: A Tutorial"): weighted recombination
+of the best half, cumulative step-size adaptation, rank-one and rank-μ covariance updates.
+Every draw comes from one seeded numpy Generator, and the kernel is deterministic, so a run
+is repeatable for a given seed. Objective: `objective.Objective` (thesis error variables,
+aligned time-domain and spectral errors, non-vibrating members penalized).
+
+Uncertainty: the near-optimal members (J within 5 % of the best) of every generation give
+the spread of each parameter and of (Q_lr, Q_ap) (`report.uncertainty`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..ensemble import Ensemble
+from ..params import ParameterSet, column_names
+from ..waveform import Waveform
+from .objective import FINE, Lengths, Objective, Tolerances, Tracker
+from .thesis import StageResult
+
+# (field, kind, low, high): "log" factors on the base value, "add" shifts in cm.
+DIMENSIONS = (("m", "log", 0.5, 2.0), ("k", "log", 0.5, 2.0), ("kappa", "log", 0.5, 2.0),
+              ("kappa_s", "log", 1 / 3, 3.0), ("c", "log", 1 / 3, 3.0),
+              ("d", "add", -0.02, 0.02), ("Ps", "log", 0.5, 2.0))
+
+
+@dataclass(frozen=True)
+class Space:
+    """The bounded coordinates of the search around `base`: names (D,), bounds (D, 2)."""
+
+    base: ParameterSet
+    names: list[str]
+    fields: list[str]
+    kinds: list[str]
+    index: list[tuple]
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    def ensemble(self, x: np.ndarray) -> Ensemble:
+        """Members for points x (N, D) in [0, 1]^D."""
+        x = np.asarray(x, dtype=np.float64)
+        n_mem = x.shape[0]
+        val = self.lo + (self.hi - self.lo) * x  # log-factor or shift
+        fields = {f: np.repeat(np.asarray(getattr(self.base, f), dtype=np.float64)[None],
+                               n_mem, axis=0) for f in set(self.fields)}
+        for j, (f, kind, idx) in enumerate(zip(self.fields, self.kinds, self.index,
+                                               strict=True)):
+            sel = (slice(None),) + idx
+            if kind == "log":
+                fields[f][sel] = fields[f][sel] * np.exp(val[:, j]).reshape(
+                    (-1,) + (1,) * (fields[f][sel].ndim - 1))
+            else:
+                fields[f][sel] = fields[f][sel] + val[:, j].reshape(
+                    (-1,) + (1,) * (fields[f][sel].ndim - 1))
+        b = self.base
+        return Ensemble.from_arrays(b.n, b.body, b.aero, base=b, size=n_mem, **fields)
+
+
+def space(base: ParameterSet) -> Space:
+    """Per fold and segment coordinates of DIMENSIONS (both layers share a coordinate)."""
+    n = base.n
+    names, fields, kinds, index, lo, hi = [], [], [], [], [], []
+    for f, kind, a, b in DIMENSIONS:
+        if f == "Ps":
+            entries = [("Ps", ())]
+        elif f == "kappa_s":
+            cols = column_names("kappa_s", n)
+            entries = [(cols[fo * n + i], (fo, i)) for fo in range(2) for i in range(n)]
+        else:
+            size = n + 1 if f == "kappa" else n
+            if f == "kappa" and not np.any(np.asarray(base.kappa) > 0):
+                continue  # no longitudinal chain (the n = 1 models)
+            entries = [(f"{f}_{'LR'[fo]}_{i + 1}", (fo, slice(None), i))
+                       for fo in range(2) for i in range(size)]
+        for name, idx in entries:
+            names.append(name)
+            fields.append(f)
+            kinds.append(kind)
+            index.append(idx)
+            lo.append(np.log(a) if kind == "log" else a)
+            hi.append(np.log(b) if kind == "log" else b)
+    return Space(base, names, fields, kinds, index, np.array(lo), np.array(hi))
+
+
+def reflect(x: np.ndarray) -> np.ndarray:
+    """Mirror points into [0, 1] (period 2)."""
+    y = np.mod(x, 2.0)
+    return np.where(y > 1.0, 2.0 - y, y)
+
+
+@dataclass
+class CMAState:
+    mean: np.ndarray
+    sigma: float
+    cov: np.ndarray
+    p_sigma: np.ndarray
+    p_c: np.ndarray
+    generation: int = 0
+
+
+def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker: Tracker,
+                  *, budget: int = 6000, seed: int = 0, popsize: int | None = None,
+                  sigma0: float = 0.15, lengths: Lengths = FINE, dt_ms: float | None = None,
+                  stall_generations: int = 40) -> StageResult:
+    """CMA-ES from `base` (the centre of the space) for at most `budget` members."""
+    sp = space(base)
+    obj = Objective(target, lengths, tol, tracker, dt_ms)
+    m0, t0 = tracker.members, tracker.wall_s
+    rng = np.random.default_rng(seed)
+    d = sp.dim
+    lam = popsize or max(16, 4 + int(3 * np.log(d)))
+    mu = lam // 2
+    w = np.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
+    w /= w.sum()
+    mu_eff = 1.0 / np.sum(w ** 2)
+    c_sigma = (mu_eff + 2) / (d + mu_eff + 5)
+    d_sigma = 1 + 2 * max(0.0, np.sqrt((mu_eff - 1) / (d + 1)) - 1) + c_sigma
+    c_c = (4 + mu_eff / d) / (d + 4 + 2 * mu_eff / d)
+    c_1 = 2 / ((d + 1.3) ** 2 + mu_eff)
+    c_mu = min(1 - c_1, 2 * (mu_eff - 2 + 1 / mu_eff) / ((d + 2) ** 2 + mu_eff))
+    chi_n = np.sqrt(d) * (1 - 1 / (4 * d) + 1 / (21 * d * d))
+    st = CMAState(np.full(d, 0.5), sigma0, np.eye(d), np.zeros(d), np.zeros(d))
+    actions: list[str] = []
+    best_j, best_x, best_row, stall = np.inf, np.full(d, 0.5), None, 0
+    # The centre (the base set) first, so the search never returns worse than its start.
+    ev = obj(sp.ensemble(best_x[None]), "global: start")
+    best_j, best_row = float(ev.objective[0]), ev.row(0)
+    if not ev.sustained[0]:
+        actions.append("global: the start set does not vibrate; the search begins from it "
+                       "with non-vibrating members penalized")
+    while tracker.members - m0 + lam <= budget:
+        vals, vecs = np.linalg.eigh(st.cov)
+        vals = np.maximum(vals, 1e-20)
+        b_d = vecs * np.sqrt(vals)
+        z = rng.standard_normal((lam, d))
+        y = z @ b_d.T
+        x = reflect(st.mean + st.sigma * y)
+        # The reflected point is the one evaluated and the one the update learns from.
+        y = (x - st.mean) / st.sigma
+        ev = obj(sp.ensemble(x), f"global: generation {st.generation + 1}")
+        order = np.argsort(ev.objective, kind="stable")
+        if ev.objective[order[0]] < best_j * (1 - 1e-4):
+            best_j, best_x, best_row = float(ev.objective[order[0]]), x[order[0]].copy(), \
+                ev.row(int(order[0]))
+            stall = 0
+        else:
+            stall += 1
+        y_sel = y[order[:mu]]
+        y_w = w @ y_sel
+        st.mean = reflect(st.mean + st.sigma * y_w)
+        inv_sqrt = vecs @ np.diag(1 / np.sqrt(vals)) @ vecs.T
+        st.p_sigma = ((1 - c_sigma) * st.p_sigma
+                      + np.sqrt(c_sigma * (2 - c_sigma) * mu_eff) * inv_sqrt @ y_w)
+        st.generation += 1
+        h_sig = (np.linalg.norm(st.p_sigma) / np.sqrt(1 - (1 - c_sigma) ** (2 * st.generation))
+                 < (1.4 + 2 / (d + 1)) * chi_n)
+        st.p_c = (1 - c_c) * st.p_c + h_sig * np.sqrt(c_c * (2 - c_c) * mu_eff) * y_w
+        rank_mu = (y_sel.T * w) @ y_sel
+        st.cov = ((1 - c_1 - c_mu) * st.cov
+                  + c_1 * (np.outer(st.p_c, st.p_c) + (1 - h_sig) * c_c * (2 - c_c) * st.cov)
+                  + c_mu * rank_mu)
+        st.cov = 0.5 * (st.cov + st.cov.T)
+        st.sigma *= float(np.exp((c_sigma / d_sigma) * (np.linalg.norm(st.p_sigma) / chi_n - 1)))
+        st.sigma = min(st.sigma, 0.5)
+        if st.sigma < 1e-5:
+            actions.append(f"global: step size converged after {st.generation} generations")
+            break
+        if stall >= stall_generations:
+            actions.append(f"global: no improvement in {stall} generations; stopped after "
+                           f"{st.generation} generations")
+            break
+    else:
+        pass
+    if tracker.members - m0 + lam > budget:
+        actions.append(f"global: member budget reached after {st.generation} generations "
+                       f"({tracker.members - m0} members)")
+    best = sp.ensemble(best_x[None]).member(0).replace(name=f"{base.name or 'set'} (global)")
+    r = best_row
+    reached = (r["sustained"] and abs(r["f_err_hz"]) <= tol.f_hz
+               and r["h_err_max_cm"] <= tol.h_cm and r["A_err_max_cm"] <= tol.a_cm)
+    return StageResult("global", best, r, tracker.members - m0, tracker.wall_s - t0,
+                       bool(reached), actions, obj)
