@@ -89,7 +89,11 @@ def analyze(wf: Waveform, *, window_ms: float | None = None, n_fft: int | None =
         channels[name] = {"f0_hz": f0, "f0_uncertainty_hz": unc,
                           f"amplitude_{u}": float(h_rect.a0[i]),
                           "phase_rad": float(h_rect.phi0[i]), f"h_{u}": cm.h[name]}
-    reg = classify_regimes(x[None], fs)
+    # The regime is a steady-state property: judge it on the last 256 ms of the window at
+    # most, as `simulate`'s summary does, so that a start transient does not make a limit
+    # cycle look irregular.
+    tail = x[-max(16, min(x.shape[0], int(round(0.256 * fs)))):]
+    reg = classify_regimes(tail[None], fs)
     freq, amp, _ = amplitude_spectrum(x, fs, n_fft=n_fft, window=window, axis=0)
     return {
         "source": wf.source, "fs_hz": fs, "units": u,
