@@ -12,6 +12,7 @@ from . import map as _map  # noqa: F401
 from . import review as _review  # noqa: F401
 from . import simulate as _simulate  # noqa: F401
 from . import sweep as _sweep  # noqa: F401
+from . import tune as _tune  # noqa: F401
 from ._app import app
 
 

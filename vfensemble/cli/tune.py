@@ -1,0 +1,167 @@
+"""`vfensemble tune`: tune a parameter set to one waveform (thesis stages, global search)."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+
+import typer
+
+from ._app import app, echo, guarded
+
+
+class Method(StrEnum):
+    thesis = "thesis"
+    global_ = "global"
+    both = "both"
+
+
+class Model(StrEnum):
+    two_mass = "two-mass"
+    three_mass = "three-mass"
+    multi_mass = "multi-mass"
+    seven_mass = "seven-mass"
+
+
+def load_target(path: Path, px_cm: float | None):
+    """The waveform in cm: px through the stated scale `px_cm`, mm divided by 10."""
+    from ..errors import SpecError
+    from ..waveform import read_waveform
+
+    # BAGLS clips hold 1.5-3 cycles: accept a clip of at least one.
+    wf = read_waveform(path, min_cycles=1.0)
+    if wf.units == "px":
+        if px_cm is None:
+            raise SpecError(f"{path}: units px; give the scale with --px-cm (cm per pixel)")
+        wf.data = wf.data * px_cm
+        wf.meta = {**wf.meta, "px_cm": px_cm}
+        wf.units = "cm"
+    elif wf.units == "mm":
+        wf.data = wf.data * 0.1
+        wf.units = "cm"
+    wf.source = str(path)
+    return wf
+
+
+def start_set(model: str, start: str | None, subject: str | None):
+    from ..params import load_toml, preset
+    from ..params import subject as make_subject
+
+    if subject is not None and start is not None:
+        from ..errors import SpecError
+
+        raise SpecError("give only one of --start and --subject")
+    if subject is not None:
+        return make_subject(subject)
+    if start is None or start == "nominal":
+        return preset(model)
+    return load_toml(start)
+
+
+@app.command()
+def tune(
+    waveform: Path = typer.Argument(..., help="Waveform file (.csv/.parquet + .json sidecar)."),
+    model: Model = typer.Option(Model.seven_mass, "--model", help="Model family of the start "
+                                "set when --start is nominal."),
+    start: str = typer.Option(None, "--start", help="nominal (default) or a TOML file."),
+    subject: str = typer.Option(None, "--subject", help="Start from a Wei subject H1..U4."),
+    method: Method = typer.Option(Method.both, "--method", help="thesis, global, or both "
+                                  "(thesis, then global where the tolerances are not met)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the global search."),
+    budget: int = typer.Option(None, "--budget", help="Most members to evaluate "
+                               "(default: unlimited for thesis, 6000 for global)."),
+    tol_f: float = typer.Option(1.0, "--tol-f", help="eps_f (Hz)."),
+    tol_h: float = typer.Option(0.01, "--tol-h", help="eps_h (cm)."),
+    tol_a: float = typer.Option(0.01, "--tol-a", help="eps_A (cm)."),
+    px_cm: float = typer.Option(None, "--px-cm", help="cm per pixel for a waveform in px."),
+    dt: float = typer.Option(None, "--dt", help="RK4 step (ms); default 0.005."),
+    out: Path = typer.Option(Path("tuned"), "--out", help="Output folder."),
+) -> None:
+    """Tune a parameter set; write params.toml, report.json, report.md, tuning.rrd."""
+    with guarded():
+        from ..errors import SpecError
+        from ..tuning.objective import Tolerances
+
+        if budget is not None and budget < 1:
+            raise SpecError(f"--budget: must be a positive number of members, got {budget}")
+        if px_cm is not None and not px_cm > 0:
+            raise SpecError(f"--px-cm: must be > 0, got {px_cm}")
+        tol = Tolerances(tol_f, tol_h, tol_a)
+        target = load_target(waveform, px_cm)
+        ps = start_set(model.value, start, subject)
+        from ..kernels import init
+
+        init("cpu", None)
+        run(target, ps, method.value, tol, budget, seed, dt, out)
+
+
+def write_params(out: Path, ps, info: dict | None = None) -> Path:
+    from ..io import write_text_atomic
+    from ..params import factors_on_nominal, to_toml
+
+    meta = dict(info or {})
+    if ps.n == 3:
+        meta.update({f"factor_{k}": v for k, v in factors_on_nominal(ps).items()})
+    return write_text_atomic(out / "params.toml", to_toml(ps, info=meta))
+
+
+def run(target, ps, method: str, tol, budget, seed: int, dt, out: Path) -> None:
+    from ..io import write_json_atomic, write_text_atomic
+    from ..recording.tuning import write_tuning
+    from ..tuning.report import report_markdown
+    from ..tuning.report import tune as tune_fn
+
+    out.mkdir(parents=True, exist_ok=True)
+
+    def improved(best, row, stage):
+        # Ctrl-C at any moment leaves the best set so far (atomic write).
+        write_params(out, best.replace(name="tuned"), {"stage": stage,
+                                                        "objective": row["objective"]})
+
+    res = tune_fn(target, ps, method=method, tol=tol, budget=budget, seed=seed, dt_ms=dt,
+                  on_improve=improved)
+    best = res.best.replace(name="tuned")
+    write_params(out, best, {"stage": "final", "objective": res.report["final"]["objective"]})
+    write_json_atomic(out / "report.json", res.report)
+    md = report_markdown(res.report)
+    write_text_atomic(out / "report.md", md)
+    ev = res.final_eval
+    if ev.aligned_exp is not None and ev.sustained[0]:
+        exp_al, mod_al = ev.aligned_exp[0], ev.aligned_model[0]
+    else:
+        exp_al = res.final_objective.exp
+        mod_al = exp_al * float("nan")
+    from ..params import layout
+
+    write_tuning(out / "tuning.rrd", history=res.tracker.history, exp=exp_al, model=mod_al,
+                 fs_hz=target.fs_hz, channels=list(target.channels),
+                 trajectory=res.trajectory, columns=layout(best.n).columns, report_md=md,
+                 title=f"tune {target.source}")
+    echo(summary_text(res.report, out))
+
+
+def summary_text(rep: dict, out: Path) -> str:
+    f = rep["final"]
+    lines = [f"{rep['waveform']}: method {rep['method']}, {rep['members_evaluated']} members, "
+             f"{rep['wall_s']:.1f} s" + (" (short clip)" if rep["short_clip"] else "")]
+    for s in rep["stages"]:
+        lines.append(f"  {s['name']:<7} {s['members']:>6} members {s['wall_s']:7.1f} s  "
+                     f"f~ {_fmt(s['f_err_hz'], '+.3f')} Hz  max|h~| "
+                     f"{_fmt(s['h_err_max_cm'], '.4f')} cm  max|A~| "
+                     f"{_fmt(s['A_err_max_cm'], '.4f')} cm")
+    u = rep["uncertainty"]
+    q = (f"Q_lr {rep['Q_lr']:.3f}, Q_ap {rep['Q_ap']:.3f}")
+    if u.get("members"):
+        q += (f" (near-optimal {u['members']}: Q_lr {u['Q_lr']['min']:.3f}..{u['Q_lr']['max']:.3f}"
+              f", Q_ap {u['Q_ap']['min']:.3f}..{u['Q_ap']['max']:.3f})")
+    lines.append(f"  final   f~ {_fmt(f.get('f_err_hz'), '+.3f')} Hz  max|h~| "
+                 f"{_fmt(f.get('h_err_max_cm'), '.4f')} cm  max|A~| "
+                 f"{_fmt(f.get('A_err_max_cm'), '.4f')} cm  tolerances "
+                 f"{'met' if f['reached_tolerances'] else 'NOT met'}")
+    lines.append("  " + q)
+    lines.append(f"wrote {out}/params.toml, report.json, report.md, tuning.rrd")
+    return "\n".join(lines)
+
+
+def _fmt(v, fmt: str) -> str:
+    return "-" if v is None or v != v else format(v, fmt)

@@ -1,0 +1,232 @@
+"""`tune(...)`: the thesis stages and/or the global search against one waveform, and the
+report of what they reached (issue 5 section 1).
+
+The final set's numbers are recomputed with `analysis.error_variables` on the thesis' fine
+lengths (280 ms simulated, 256 ms of experiment, 512-point FFT; shortened for a shorter
+waveform) under the keys `f_err_hz`, `h_err_max_cm`, `A_err_max_cm`. The uncertainty comes
+from the near-optimal members (J within 5 % of the best) the final stage evaluated: the
+spread (min, max, std) of every parameter's factor on nominal and of (Q_lr, Q_ap) of
+MODEL.md section 5.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..asymmetry import factors_from_arrays
+from ..ensemble import Ensemble
+from ..errors import SpecError
+from ..params import ParameterSet, factors_on_nominal, layout
+from ..waveform import Waveform
+from .global_search import global_search
+from .objective import FINE, Objective, Tolerances, Tracker
+from .thesis import StageResult, thesis_tune
+
+METHODS = ("thesis", "global", "both")
+NEAR_FRACTION = 0.05
+
+
+@dataclass
+class TuneResult:
+    """The tuned set, every stage's result, the report dict and the objective history."""
+
+    best: ParameterSet
+    stages: list[StageResult]
+    report: dict[str, Any]
+    tracker: Tracker
+    final_eval: Any = None
+    final_objective: Objective | None = None
+    trajectory: list[dict] = field(default_factory=list)
+
+
+def uncertainty(values: np.ndarray, j: np.ndarray, n: int, body: str, aero: str,
+                fraction: float = NEAR_FRACTION) -> dict[str, Any]:
+    """Spread of the members with J ≤ (1 + fraction) J_best among vibrating members."""
+    ok = np.isfinite(j) & (j < 1e4)
+    if not ok.any():
+        return {"members": 0, "note": "no vibrating member"}
+    jb = float(np.min(j[ok]))
+    near = ok & (j <= jb * (1 + fraction) + 1e-12)
+    ens = Ensemble(values[near], n, body, aero, validate=False)
+    q = factors_from_arrays(ens["m"], ens["k"])
+    out: dict[str, Any] = {"members": int(near.sum()), "fraction": fraction,
+                           "best_objective": jb}
+    for key in ("Q_lr", "Q_ap"):
+        v = np.asarray(q[key])
+        out[key] = {"min": float(v.min()), "max": float(v.max()), "std": float(v.std())}
+    lay = layout(n)
+    vals = values[near]
+    spread = {}
+    for ci, col in enumerate(lay.columns):
+        v = vals[:, ci]
+        if np.ptp(v) > 0:
+            spread[col] = {"min": float(v.min()), "max": float(v.max()),
+                           "rel_std": float(v.std() / max(abs(v.mean()), 1e-300))}
+    out["parameters"] = spread
+    return out
+
+
+def q_factors(ps: ParameterSet) -> dict[str, float]:
+    q = factors_from_arrays(ps.m, ps.k)
+    return {k: float(v) for k, v in q.items()}
+
+
+def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
+         tol: Tolerances | None = None, budget: int | None = None, seed: int = 0,
+         dt_ms: float | None = None,
+         on_improve: Callable[[ParameterSet, dict, str], None] | None = None) -> TuneResult:
+    """Tune `start` to `target` (cm) by `method` (thesis, global or both)."""
+    if method not in METHODS:
+        raise SpecError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
+    if budget is not None and budget < 1:
+        raise SpecError(f"--budget: must be a positive number of members, got {budget}")
+    if target.data.shape[1] != 2 * start.n:
+        raise SpecError(f"{target.source}: {target.data.shape[1]} channels, but the model has "
+                        f"{start.n} segments per fold ({2 * start.n} channels)")
+    if target.units != "cm":
+        raise SpecError(f"{target.source}: units {target.units!r}; tune needs cm "
+                        "(convert pixels with a stated scale first)")
+    tol = tol or Tolerances()
+    trajectory: list[dict] = []
+
+    def improved(ps: ParameterSet, row: dict, stage: str) -> None:
+        # Parameter trajectory for the recording: the best set after each improvement.
+        trajectory.append({"members_total": tracker.members, "stage": stage,
+                           "objective": row["objective"], "values": ps.to_vector()})
+        if on_improve is not None:
+            on_improve(ps, row, stage)
+
+    tracker = Tracker(budget=budget, on_improve=improved)
+    stages: list[StageResult] = []
+    best = start
+    if method in ("thesis", "both"):
+        stages += thesis_tune(target, start, tol, tracker, dt_ms)
+        best = stages[-1].best
+    run_global = method == "global" or (method == "both" and not stages[-1].reached)
+    if method == "thesis" and not stages[-1].reached:
+        stages[-1].actions.append("method thesis: global search not run (use --method both "
+                                  "to hand over automatically)")
+    if run_global:
+        left = int(tracker.remaining) if budget is not None else 6000
+        if left >= 16:
+            stages.append(global_search(target, best, tol, tracker, budget=left, seed=seed,
+                                        dt_ms=dt_ms))
+            if stages[-1].row["objective"] <= _final_j(stages[:-1]):
+                best = stages[-1].best
+            else:
+                stages[-1].actions.append("global: no better than the thesis stages; kept "
+                                          "their set")
+        else:
+            stages.append(StageResult("global", best, stages[-1].row if stages else {}, 0, 0.0,
+                                      False, ["global: budget exhausted before the search"]))
+    out = finish(target, best, stages, tracker, tol, dt_ms, method)
+    out.trajectory = trajectory
+    return out
+
+
+def _final_j(stages: list[StageResult]) -> float:
+    fine = [s for s in stages if s.name == "fine"]
+    return fine[-1].row.get("objective", np.inf) if fine else np.inf
+
+
+def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], tracker: Tracker,
+           tol: Tolerances, dt_ms: float | None, method: str) -> TuneResult:
+    """The final evaluation on fine lengths, the thesis' numbers, uncertainty and Q."""
+    from ..analysis import error_variables
+
+    obj = Objective(target, FINE, tol, Tracker(), dt_ms)
+    ev = obj(Ensemble.from_sets([best]), "final", keep_aligned=True)
+    final = ev.row(0)
+    thesis_numbers: dict[str, Any] = {}
+    if ev.sustained[0] and not obj.short:
+        from ..simulate import simulate
+
+        res = simulate([best], duration_ms=obj.lengths.sim_ms, dt_ms=dt_ms, fs_hz=obj.fs)
+        n_fft = obj.lengths.n_fft if obj.exp.shape[0] >= obj.lengths.n_fft else None
+        tv = error_variables(obj.exp, res.edges[0, obj.skip:], obj.fs, n_fft=n_fft)
+        thesis_numbers = {
+            "f_err_hz": float(tv["f_tilde_hz"]),
+            "h_err_max_cm": float(np.nanmax(np.abs(tv["h_tilde"]))),
+            "A_err_max_cm": float(np.nanmax(np.abs(tv["a_tilde"]))),
+            "h_err_cm": np.asarray(tv["h_tilde"]).tolist(),
+            "A_err_cm": np.asarray(tv["a_tilde"]).tolist(),
+            "n_fft": n_fft or int(tv["window_samples"]),
+        }
+    last = stages[-1] if stages else None
+    unc = ({"members": 0} if last is None or last.objective is None else
+           uncertainty(*last.objective.archive(), best.n, best.body, best.aero))
+    channels = list(target.channels)
+    report: dict[str, Any] = {
+        "waveform": target.source,
+        "method": method,
+        "short_clip": bool(obj.short),
+        "tolerances": {"f_hz": tol.f_hz, "h_cm": tol.h_cm, "A_cm": tol.a_cm},
+        "channels": channels,
+        "stages": [{"name": s.name, "members": s.members, "wall_s": s.wall_s,
+                    "reached_tolerances": s.reached, "actions": s.actions,
+                    **{k: s.row.get(k) for k in ("objective", "f_err_hz", "h_err_max_cm",
+                                                 "A_err_max_cm", "h_err_cm", "A_err_cm",
+                                                 "time_rms_cm", "spectral_cm")}}
+                   for s in stages],
+        "final": {**final, **thesis_numbers,
+                  "objective_row": {k: final[k] for k in ("f_err_hz", "h_err_max_cm",
+                                                          "A_err_max_cm")},
+                  "reached_tolerances": bool(ev.within(tol)[0])},
+        "members_evaluated": tracker.members,
+        "wall_s": tracker.wall_s,
+        "Q": q_factors(best),
+        "Q_lr": q_factors(best)["Q_lr"],
+        "Q_ap": q_factors(best)["Q_ap"],
+        "uncertainty": unc,
+    }
+    if best.n == 3:
+        report["factors_on_nominal"] = {k: np.round(v, 6).tolist()
+                                        for k, v in factors_on_nominal(best).items()}
+    return TuneResult(best, stages, report, tracker, ev, obj)
+
+
+def report_markdown(rep: dict[str, Any]) -> str:
+    """report.md: the same numbers for people."""
+    f = rep["final"]
+    tol = rep["tolerances"]
+    lines = [f"# Tuning report: {rep['waveform']}", "",
+             f"method **{rep['method']}**, {rep['members_evaluated']} members evaluated in "
+             f"{rep['wall_s']:.1f} s" + (" — SHORT CLIP: fewer than 3 cycles, f0 from the "
+                                          "short-clip fit" if rep["short_clip"] else ""), "",
+             "| stage | members | wall (s) | f~ (Hz) | max abs h~ (cm) | max abs A~ (cm) | "
+             "objective | tolerances |", "|---|---|---|---|---|---|---|---|"]
+
+    def num(v: Any, fmt: str) -> str:
+        return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) \
+            else format(v, fmt)
+    for s in rep["stages"]:
+        lines.append(f"| {s['name']} | {s['members']} | {s['wall_s']:.1f} | "
+                     f"{num(s['f_err_hz'], '+.3f')} | {num(s['h_err_max_cm'], '.4f')} | "
+                     f"{num(s['A_err_max_cm'], '.4f')} | {num(s['objective'], '.3g')} | "
+                     f"{'met' if s['reached_tolerances'] else 'not met'} |")
+    lines.append(f"| **final** | | | {num(f.get('f_err_hz'), '+.3f')} | "
+                 f"{num(f.get('h_err_max_cm'), '.4f')} | {num(f.get('A_err_max_cm'), '.4f')} | "
+                 f"{num(f.get('objective'), '.3g')} | "
+                 f"{'met' if f['reached_tolerances'] else 'not met'} |")
+    lines += ["", f"Tolerances: eps_f {tol['f_hz']} Hz, eps_h {tol['h_cm']} cm, "
+              f"eps_A {tol['A_cm']} cm.", "", "## Per channel (final)", "",
+              "| channel | h~ (cm) | A~ (cm) |", "|---|---|---|"]
+    for c, h, a in zip(rep["channels"], f.get("h_err_cm", []), f.get("A_err_cm", []),
+                       strict=False):
+        lines.append(f"| {c} | {num(h, '+.4f')} | {num(a, '+.4f')} |")
+    u = rep["uncertainty"]
+    lines += ["", "## Asymmetry (MODEL.md section 5)", "",
+              f"Q_lr = {rep['Q_lr']:.4f}, Q_ap = {rep['Q_ap']:.4f}"]
+    if u.get("members"):
+        lines.append(f"near-optimal members (J within {100 * u['fraction']:g} % of the best): "
+                     f"{u['members']}; Q_lr {u['Q_lr']['min']:.4f}..{u['Q_lr']['max']:.4f}, "
+                     f"Q_ap {u['Q_ap']['min']:.4f}..{u['Q_ap']['max']:.4f}")
+    lines += ["", "## What the automation did", ""]
+    for s in rep["stages"]:
+        for a in s["actions"] or ["(nothing to report)"]:
+            lines.append(f"- {s['name']}: {a}")
+    return "\n".join(lines) + "\n"
