@@ -165,6 +165,8 @@ class Tracker:
     calls: int = 0
     t0: float = field(default_factory=time.perf_counter)
     history: list[dict] = field(default_factory=list)
+    last_best: ParameterSet | None = None  # the latest improvement of any stage
+    last_row: dict | None = None
 
     @property
     def remaining(self) -> float:
@@ -173,6 +175,10 @@ class Tracker:
     @property
     def wall_s(self) -> float:
         return time.perf_counter() - self.t0
+
+
+class BudgetExhausted(Exception):
+    """The member budget of the tune is spent (the stages stop with their best so far)."""
 
 
 class Objective:
@@ -208,6 +214,8 @@ class Objective:
 
     def __call__(self, ens: Ensemble, stage: str = "", keep_aligned: bool = False
                  ) -> Evaluation:
+        if self.tracker.remaining < len(ens):
+            raise BudgetExhausted(f"budget of {self.tracker.budget} members spent")
         res = simulate(ens, duration_ms=self.lengths.sim_ms, dt_ms=self.dt_ms,
                        fs_hz=self.fs)
         model = res.edges[:, self.skip:]
@@ -226,8 +234,10 @@ class Objective:
                            "members": len(ens), "members_total": tr.members,
                            "wall_s": tr.wall_s, "best_objective": float(ev.objective[i]),
                            "stage_best_objective": self.best_j, "improved": bool(improved)})
-        if improved and tr.on_improve is not None:
-            tr.on_improve(self.best_set, ev.row(i), stage)
+        if improved:
+            tr.last_best, tr.last_row = self.best_set, ev.row(i)
+            if tr.on_improve is not None:
+                tr.on_improve(self.best_set, tr.last_row, stage)
         return ev
 
     def compare(self, model: np.ndarray, diverged: np.ndarray, keep_aligned: bool = False

@@ -105,9 +105,10 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     best = start
     if method in ("thesis", "both"):
         stages += thesis_tune(target, start, tol, tracker, dt_ms)
-        best = stages[-1].best
-    run_global = method == "global" or (method == "both" and not stages[-1].reached)
-    if method == "thesis" and not stages[-1].reached:
+        best = stages[-1].best if stages else start
+    reached = bool(stages) and stages[-1].reached
+    run_global = method == "global" or (method == "both" and not reached)
+    if method == "thesis" and stages and not reached:
         stages[-1].actions.append("method thesis: global search not run (use --method both "
                                   "to hand over automatically)")
     if run_global:

@@ -35,7 +35,15 @@ import numpy as np
 from ..ensemble import Ensemble
 from ..params import ParameterSet
 from ..waveform import Waveform
-from .objective import COARSE, FINE, Evaluation, Objective, Tolerances, Tracker
+from .objective import (
+    COARSE,
+    FINE,
+    BudgetExhausted,
+    Evaluation,
+    Objective,
+    Tolerances,
+    Tracker,
+)
 
 MIN_STEP = 1e-3  # a ρ or σ step below 0.1 %: the stage has stalled, hand over
 
@@ -290,7 +298,28 @@ def fine_stage(target: Waveform, start: ParameterSet, tol: Tolerances, tracker: 
 
 def thesis_tune(target: Waveform, start: ParameterSet, tol: Tolerances, tracker: Tracker,
                 dt_ms: float | None = None) -> list[StageResult]:
-    """Coarse then fine stage from `start`; [coarse, fine]."""
-    coarse = coarse_stage(target, start, tol, tracker, dt_ms)
-    fine = fine_stage(target, coarse.best, tol, tracker, dt_ms, fallback=start)
-    return [coarse, fine]
+    """Coarse then fine stage from `start`; [coarse, fine] (fewer when the budget ends)."""
+    out: list[StageResult] = []
+    for name, run in (("coarse", lambda s: coarse_stage(target, s, tol, tracker, dt_ms)),
+                      ("fine", lambda s: fine_stage(target, s, tol, tracker, dt_ms,
+                                                    fallback=start))):
+        cur = out[-1].best if out else start
+        m0, t0 = tracker.members, tracker.wall_s
+        try:
+            out.append(run(cur))
+        except BudgetExhausted:
+            if tracker.history and tracker.history[-1]["members_total"] == m0:
+                break  # nothing of this stage ran
+            out.append(_budget_result(name, cur, tracker, m0, t0))
+            break
+    return out
+
+
+def _budget_result(name: str, cur: ParameterSet, tracker: Tracker, m0: int, t0: float
+                   ) -> StageResult:
+    """A stage cut by the member budget: its best set so far, re-read from its archive."""
+    row = tracker.history[-1] if tracker.history else {}
+    return StageResult(name, tracker.last_best or cur,
+                       tracker.last_row or {"objective": row.get("best_objective", np.inf)},
+                       tracker.members - m0, tracker.wall_s - t0, False,
+                       [f"{name}: member budget spent; kept the stage's best set so far"])
