@@ -33,7 +33,9 @@ def _series(rec: rr.RecordingStream, entity: str, timeline: str, index: np.ndarr
     if values.ndim == 1:
         values = values[:, None]
     rec.log(entity, rr.SeriesLines(names=names, colors=colors), static=True)
-    rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, sequence=np.asarray(index))],
+    # A `sample` timeline beside the named one, so read_scalars indexes every series alike.
+    rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, sequence=np.asarray(index)),
+                                      rr.TimeColumn("sample", sequence=np.arange(len(index)))],
                      columns=rr.Scalars.columns(scalars=values))
 
 

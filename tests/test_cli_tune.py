@@ -1,0 +1,142 @@
+"""`vfensemble tune` (issue 5 sections 1, 4 and 6): outputs, recording, BAGLS clip, bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from vfensemble.cli import app
+from vfensemble.params import load_toml
+from vfensemble.recording import read_recording, read_scalars
+from vfensemble.tuning.twins import SYNTHETIC_DIR
+
+ENV = {"COLUMNS": "120"}
+H1 = str(SYNTHETIC_DIR / "H1.csv")
+
+
+def invoke(*args):
+    return CliRunner().invoke(app, ["tune", *map(str, args)], env=ENV)
+
+
+@pytest.fixture(scope="module")
+def h1_out(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tune_h1")
+    res = invoke(H1, "--method", "thesis", "--out", out)
+    assert res.exit_code == 0, res.output
+    return out, res.stdout
+
+
+def test_writes_params_report_and_recording(h1_out):
+    out, stdout = h1_out
+    assert {p.name for p in out.iterdir()} == {"params.toml", "report.json", "report.md",
+                                               "tuning.rrd"}
+    rep = json.loads((out / "report.json").read_text())
+    f = rep["final"]
+    for key in ("f_err_hz", "h_err_max_cm", "A_err_max_cm"):
+        assert np.isfinite(f[key])
+    assert len(f["h_err_cm"]) == 6 and len(f["A_err_cm"]) == 6
+    assert abs(f["f_err_hz"]) <= 1.0 and f["h_err_max_cm"] <= 0.01
+    assert rep["members_evaluated"] == sum(s["members"] for s in rep["stages"])
+    assert rep["Q_lr"] >= 1.0 and rep["Q_ap"] >= 1.0 and "uncertainty" in rep
+    ps = load_toml(out / "params.toml")
+    assert ps.n == 3
+    assert "factor_m" in (out / "params.toml").read_text()
+    assert "tolerances met" in stdout
+    assert "## Asymmetry" in (out / "report.md").read_text()
+
+
+def test_recording_reads_back(h1_out):
+    out, _ = h1_out
+    rrd = out / "tuning.rrd"
+    entities = read_recording(rrd)
+    for e in ("/objective", "/traces/left_ventral", "/spectra/right_dorsal", "/report"):
+        assert e in entities
+    rep = json.loads((out / "report.json").read_text())
+    _, obj = read_scalars(rrd, "objective")
+    assert obj.shape[1] == 2
+    assert np.all(np.diff(obj[:, 1]) <= 1e-12)  # best so far never rises
+    _, tr = read_scalars(rrd, "traces/left_medial")
+    assert tr.shape[1] == 2 and np.isfinite(tr).all()
+    assert obj.shape[0] > 1 and obj[-1, 1] <= rep["final"]["objective"] * 1.0001 + 1e3
+
+
+@pytest.fixture(scope="module")
+def bagls_wave(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bagls")
+    res = CliRunner().invoke(app, ["extract", "datasets/bagls/clip0.mp4", "--out", str(out)],
+                             env=ENV)
+    assert res.exit_code == 0, res.output
+    side = json.loads((out / "waveforms.json").read_text())
+    # Stated scale: a glottal length of 1.2 cm over the extracted axis length in pixels.
+    return out / "waveforms.csv", 1.2 / side["axis"]["length_px"]
+
+
+def test_bagls_clip_tunes_with_a_wider_uncertainty(bagls_wave, tmp_path):
+    wave, px_cm = bagls_wave
+    res = invoke(wave, "--px-cm", px_cm, "--method", "global", "--budget", 97, "--seed", 3,
+                 "--out", tmp_path / "b")
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert rep["short_clip"] is True and "short clip" in res.stdout
+    assert rep["members_evaluated"] <= 97
+    twin = invoke(H1, "--method", "global", "--budget", 97, "--seed", 3,
+                  "--out", tmp_path / "t")
+    assert twin.exit_code == 0, twin.output
+    rep_t = json.loads((tmp_path / "t" / "report.json").read_text())
+
+    def width(r):
+        u = r["uncertainty"]
+        return u["Q_lr"]["max"] - u["Q_lr"]["min"] + u["Q_ap"]["max"] - u["Q_ap"]["min"]
+    assert rep["uncertainty"]["members"] >= rep_t["uncertainty"]["members"]
+    assert width(rep) >= width(rep_t)
+
+
+def test_pixel_waveform_without_a_scale_is_refused(bagls_wave, tmp_path):
+    wave, _ = bagls_wave
+    res = invoke(wave, "--out", tmp_path / "x")
+    assert res.exit_code == 2
+    assert "--px-cm" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--budget", "0"], "--budget"),
+    (["--tol-f", "0"], "f_hz"),
+    (["--tol-h", "-1"], "h_cm"),
+    (["--start", "missing.toml"], "missing.toml"),
+])
+def test_bad_options_one_line_exit_2_nothing_written(tmp_path, args, needle):
+    res = invoke(H1, *args, "--out", tmp_path / "o")
+    assert res.exit_code == 2, res.output
+    assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_waveform_one_line_exit_2(tmp_path):
+    bad = tmp_path / "bad.csv"
+    shutil.copy(H1, bad)
+    text = bad.read_text().splitlines()
+    text[5] = text[5].replace(text[5].split(",")[2], "nan", 1)
+    bad.write_text("\n".join(text) + "\n")
+    res = invoke(bad, "--out", tmp_path / "o")
+    assert res.exit_code == 2
+    assert "bad.csv" in res.stderr and "row" in res.stderr
+
+
+def test_interrupt_leaves_the_best_set_so_far(tmp_path, monkeypatch):
+    import vfensemble.tuning.report as report
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "finish", interrupted)
+    res = invoke(H1, "--method", "thesis", "--out", tmp_path / "o")
+    assert res.exit_code == 130
+    ps = load_toml(tmp_path / "o" / "params.toml")
+    assert "coarse" in (tmp_path / "o" / "params.toml").read_text() or \
+        "fine" in (tmp_path / "o" / "params.toml").read_text()
+    assert ps.n == 3
+    assert not (tmp_path / "o" / "report.json").exists()

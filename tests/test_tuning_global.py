@@ -1,0 +1,62 @@
+"""Global search (issue 5 section 3) and tuned Q_lr on a paralysis twin (section 4).
+
+Measured, not asserted: on the P1 (polyp) twin the same budget gives Q_lr 1.233 against the
+generating 1.167 (0.066 off, outside 0.05); see the tuning report in the README.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vfensemble.asymmetry import asymmetry_factors
+from vfensemble.params import nominal, subject
+from vfensemble.tuning.global_search import reflect, space
+from vfensemble.tuning.objective import Tolerances, Tracker
+from vfensemble.tuning.report import tune
+from vfensemble.tuning.twins import SYNTHETIC_DIR
+from vfensemble.waveform import read_waveform
+
+
+@pytest.fixture(scope="module")
+def u1_tuned():
+    wf = read_waveform(SYNTHETIC_DIR / "U1.csv")
+    return tune(wf, nominal(), method="both", budget=2200, seed=1)
+
+
+def test_u1_twin_tuned_q_lr_within_0_05_of_the_generating_set(u1_tuned):
+    q_true = float(asymmetry_factors(subject("U1"))["Q_lr"])
+    assert abs(u1_tuned.report["Q_lr"] - q_true) <= 0.05
+    names = [s["name"] for s in u1_tuned.report["stages"]]
+    # The thesis' sigma iterations cannot fit U1's per-segment amplitudes: handed over.
+    assert names == ["coarse", "fine", "global"]
+    assert any("hand over" in a for a in u1_tuned.report["stages"][1]["actions"])
+    assert u1_tuned.report["members_evaluated"] <= 2200
+    g = u1_tuned.report["stages"][2]
+    assert g["objective"] < u1_tuned.report["stages"][1]["objective"]
+    unc = u1_tuned.report["uncertainty"]
+    assert unc["members"] >= 1
+    assert unc["Q_lr"]["min"] <= u1_tuned.report["Q_lr"] <= unc["Q_lr"]["max"]
+
+
+def test_space_centre_is_the_base_set_and_bounds_hold():
+    base = nominal()
+    sp = space(base)
+    assert sp.dim == 6 + 6 + 8 + 6 + 6 + 6 + 1
+    ens = sp.ensemble(np.array([np.full(sp.dim, 0.5), np.ones(sp.dim)]))
+    assert np.allclose(ens.values[0], base.to_vector())
+    assert np.allclose(ens["m"][1], 2.0 * base.m)
+    assert np.allclose(ens["d"][1], base.d + 0.02)
+    assert np.allclose(reflect(np.array([-0.2, 1.3, 0.4, 2.5])), [0.2, 0.7, 0.4, 0.5])
+
+
+def test_global_search_is_deterministic_for_a_seed():
+    from vfensemble.tuning.global_search import global_search
+    from vfensemble.tuning.objective import COARSE
+
+    wf = read_waveform(SYNTHETIC_DIR / "H1.csv")
+    runs = [global_search(wf, nominal(), Tolerances(), Tracker(), budget=49, seed=7,
+                          lengths=COARSE) for _ in range(2)]
+    assert np.array_equal(runs[0].best.to_vector(), runs[1].best.to_vector())
+    assert runs[0].members == 49
+    assert runs[0].row["objective"] <= runs[0].objective.archive()[1][0]
