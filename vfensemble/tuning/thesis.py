@@ -175,7 +175,7 @@ def coarse_stage(target: Waveform, start: ParameterSet, tol: Tolerances, tracker
                 ens = family(cur, sv.size, m=_fold(fac, cur.n))
 
                 def crit(e: Evaluation) -> np.ndarray:
-                    return (np.nanmean(np.abs(e.phase_lr_err_deg), axis=1) / 10.0
+                    return (np.mean(np.abs(_nan0(e.phase_lr_err_deg)), axis=1) / 10.0
                             + 0.5 * _rms(e.a_tilde_cm) / tol.a_cm
                             + 0.2 * np.abs(e.f_tilde_hz) / tol.f_hz)
             i, ev, c = _pick(obj, ens, crit, f"coarse: round {rnd + 1} step {step}")
