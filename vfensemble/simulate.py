@@ -18,9 +18,10 @@ from .params import ParameterSet
 from .progress import Progress
 from .waveform import Waveform, channel_names
 
-# Default step from the convergence study (README, "Choosing dt"): limit-cycle frequency
-# within 0.1% of a tight DOP853 reference at a quarter of the cost of dt = 0.0025 ms.
-DEFAULT_DT_MS = 0.005
+# Default step from the convergence study (README, "Choosing dt"): limit-cycle frequencies
+# within 0.05% of a tight DOP853 reference on every clean limit cycle tested, at half the
+# cost of dt = 0.005 ms (which is no better on the first 20 ms of grazing contacts).
+DEFAULT_DT_MS = 0.01
 DEFAULT_FS_HZ = 2000.0
 DEFAULT_BUDGET_MB = 2000.0
 X0_COVER_CM = 0.1  # thesis initial condition: every cover mass displaced 0.1 cm

@@ -101,9 +101,9 @@ def simulate(
                             errata=not as_printed, collision=collision,
                             body_damping=body_damping)
         from ..kernels import init
-        from ..simulate import step_plan
+        from ..simulate import DEFAULT_DT_MS, step_plan
 
-        step_plan(duration, dt if dt is not None else 0.005, fs)  # validate before work
+        step_plan(duration, DEFAULT_DT_MS if dt is None else dt, fs)  # validate before work
         init(arch.value, threads)
         run(ps, out, duration, dt, fs, states)
 
