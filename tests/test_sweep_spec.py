@@ -127,3 +127,10 @@ def test_missing_and_invalid_files(tmp_path):
     bad.write_text("axes = [\n")
     with pytest.raises(SpecError, match="invalid TOML"):
         load_spec(bad)
+
+
+def test_map_settings_do_not_change_the_fingerprint():
+    a = spec_from_mapping(grid_doc(), "t.toml")
+    b = spec_from_mapping(grid_doc(map={"bins": [10, 12]}), "t.toml")
+    c = spec_from_mapping(grid_doc(duration_ms=70.0), "t.toml")
+    assert a.fingerprint == b.fingerprint != c.fingerprint

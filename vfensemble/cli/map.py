@@ -43,13 +43,17 @@ def map_command(
             summary = run_sweep(sp, sweep_dir, resume=True, workers=workers,
                                 scheduler=scheduler)
             lines.append(format_run(sp, sweep_dir, summary))
+            sp_map = sp
+        else:
+            sp_map = None
         sp = read_spec(sweep_dir)
         missing = missing_shards(sweep_dir, sp)
         if missing:
             raise SweepError(f"{sweep_dir}: {len(missing)} of {sp.n_shards} shards unfinished "
                              f"(first: {missing[0]}); run `vfensemble sweep --resume` first")
         members = read_members(sweep_dir)
-        lines.append(write_all(sp, members, out))
+        # With --spec, its [map] settings apply (they are not part of the fingerprint).
+        lines.append(write_all(sp_map or sp, members, out))
         echo("\n".join(lines))
 
 

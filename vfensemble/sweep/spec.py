@@ -154,8 +154,11 @@ class SweepSpec:
 
     @property
     def fingerprint(self) -> str:
-        """sha256 of the canonical JSON of the resolved spec (what --resume compares)."""
-        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        """sha256 of the canonical JSON of the resolved spec (what --resume compares).
+
+        The [map] settings are left out: they change the pictures, not the members."""
+        d = {k: v for k, v in self.to_dict().items() if k not in ("map_axes", "map_bins")}
+        text = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
     @classmethod
