@@ -6,7 +6,7 @@ base = "nominal"            # nominal | a preset | a Wei subject id (params.reso
 body = "moving"             # optional: override the base's options
 aero = "global"
 duration_ms = 200.0         # simulated time per member
-dt_ms = 0.005               # RK4 step (default of simulate.py)
+dt_ms = 0.005               # RK4 step (default: simulate.DEFAULT_DT_MS)
 fs_hz = 2000.0              # output rate
 tail_ms = 100.0             # analysis window at the end of each run
 sampling = "grid"           # grid (Cartesian product) | sobol | lhs (scipy.stats.qmc)
@@ -218,10 +218,11 @@ def spec_from_mapping(doc: dict[str, Any], where: str = "spec") -> SweepSpec:
     if aero not in ("global", "segment"):
         raise SpecError(f"{where}: aero = {aero!r}; expected 'global' or 'segment'")
     duration = _num(doc, "duration_ms", where, 200.0)
-    dt = _num(doc, "dt_ms", where, 0.005)
+    from ..simulate import DEFAULT_DT_MS, step_plan
+
+    dt = _num(doc, "dt_ms", where, DEFAULT_DT_MS)
     fs = _num(doc, "fs_hz", where, 2000.0)
     tail = _num(doc, "tail_ms", where, min(100.0, duration / 2))
-    from ..simulate import step_plan
 
     try:
         n_samples, _, _ = step_plan(duration, dt, fs)
