@@ -27,8 +27,8 @@ def grid_doc(**over):
 
 def test_default_spec_resolves():
     spec = load_spec(DEFAULT)
-    assert spec.members == 32 * 32 * 5
-    assert spec.n_shards == 20
+    assert spec.members == 52 * 25 * 5
+    assert spec.n_shards == 26
     assert [a.name for a in spec.axes] == ["Q_R", "ap", "Ps"]
     assert spec.map_axes == ("Q_R", "ap")
     # The fingerprint is a function of the resolved content only.
