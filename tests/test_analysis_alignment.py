@@ -46,3 +46,20 @@ def test_vectorized_batch_keeps_left_right_phase():
     a = align(exp, batch, FS)
     assert a.delay_samples.shape == (len(DELAYS),)
     assert np.max(np.abs(a.delay_samples - np.array(DELAYS))) < 0.05
+
+
+def test_own_window_keeps_each_members_alignment_of_its_own():
+    n = np.arange(300)
+    exp = glottal(n)
+    model = np.stack([glottal(n - d) for d in (-3.7, 0.33, 2.81)])
+    own = align(exp, model, FS, own_window=True)
+    common = align(exp, model, FS)
+    assert common.length.tolist() == [common.exp.shape[-2]] * 3
+    assert own.length.max() == own.exp.shape[-2] > common.exp.shape[-2]
+    for i in range(3):
+        alone = align(exp, model[i], FS)
+        li = int(own.length[i])
+        assert li == alone.exp.shape[-2]
+        assert np.array_equal(own.exp[i, :li], alone.exp)
+        assert np.allclose(own.model[i, :li], alone.model, rtol=0, atol=1e-15)
+        assert np.isnan(own.model[i, li:]).all() and np.isnan(own.exp[i, li:]).all()

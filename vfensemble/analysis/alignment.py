@@ -11,7 +11,10 @@ x_m(n + τ) ≈ x_e(n). The fractional shift is applied to the model by cubic (K
 interpolation.
 
 Everything is vectorized: `exp` is (samples, channels) and `model` (..., samples, channels);
-one delay per leading index.
+one delay per leading index. By default the aligned pairs of a batch share one length (the
+smallest common window); with `own_window=True` each member keeps all of its own common
+samples, so that a member's numbers do not depend on which other members share its batch
+(the tuning objective, issue 5).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ class Alignment:
     exp: np.ndarray
     model: np.ndarray
     start: np.ndarray
+    length: np.ndarray | None = None  # (...) samples of each pair (NaN after, own_window)
 
 
 def cross_correlation(exp: np.ndarray, model: np.ndarray, max_lag: int
@@ -106,12 +110,15 @@ def shift_signal(x: np.ndarray, positions: np.ndarray) -> np.ndarray:
 
 
 def align(exp: np.ndarray, model: np.ndarray, fs_hz: float, max_lag: int | None = None,
-          peak_fraction: float = 0.2) -> Alignment:
+          peak_fraction: float = 0.2, own_window: bool = False) -> Alignment:
     """Delay of `model` against `exp` and the aligned pair (MODEL.md section 3).
 
     `exp` (Ne, C), `model` (..., Nm, C); `max_lag` (samples, default min(Ne, Nm)//4) bounds
     |τ|. The aligned pair keeps the L samples where both exist with full interpolation
-    support, L the same for every leading index (the smallest over the batch).
+    support, L the same for every leading index (the smallest over the batch). With
+    `own_window` every leading index keeps its own L_i = `length[...]` samples: the arrays
+    are (..., max L_i, C), NaN after sample L_i, and each pair equals what aligning that
+    member alone gives.
     """
     exp = np.asarray(exp, dtype=np.float64)
     model = np.asarray(model, dtype=np.float64)
@@ -130,13 +137,24 @@ def align(exp: np.ndarray, model: np.ndarray, fs_hz: float, max_lag: int | None 
     # Samples n of exp with 1 ≤ n + τ ≤ Nm − 3 (cubic support) and 0 ≤ n < Ne.
     start = np.maximum(0, np.ceil(1.0 - delay)).astype(np.int64)
     stop = np.minimum(ne, np.floor(nm - 3.0 - delay).astype(np.int64) + 1)
-    length = int(np.min(stop - start)) if delay.size else 0
+    lengths = stop - start
+    length = int(np.min(lengths)) if delay.size else 0
     if length < 4:
         raise ValueError(f"signals too short to align: {length} common samples at delay "
                          f"{np.ravel(delay)[:1]} samples")
+    if own_window:
+        length = int(np.max(lengths))
+    else:
+        lengths = np.full(lead, length, dtype=np.int64)
     n_idx = start[..., None] + np.arange(length)  # (..., L)
+    inside = np.arange(length) < lengths[..., None]  # (..., L)
+    # Past a member's own window the indices are clipped; those samples become NaN below.
+    n_idx = np.minimum(n_idx, ne - 1)
     model_b = np.broadcast_to(model, lead + model.shape[-2:])
     exp_b = np.broadcast_to(exp, lead + exp.shape[-2:])
     model_al = shift_signal(model_b, n_idx + delay[..., None])
     exp_al = np.take_along_axis(exp_b, n_idx[..., None], axis=-2)
-    return Alignment(delay, delay * 1e3 / fs_hz, exp_al, model_al, start)
+    if own_window:
+        model_al = np.where(inside[..., None], model_al, np.nan)
+        exp_al = np.where(inside[..., None], exp_al, np.nan)
+    return Alignment(delay, delay * 1e3 / fs_hz, exp_al, model_al, start, lengths)

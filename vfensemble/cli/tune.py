@@ -74,7 +74,8 @@ def tune(
     tol_h: float = typer.Option(0.01, "--tol-h", help="eps_h (cm)."),
     tol_a: float = typer.Option(0.01, "--tol-a", help="eps_A (cm)."),
     px_cm: float = typer.Option(None, "--px-cm", help="cm per pixel for a waveform in px."),
-    dt: float = typer.Option(None, "--dt", help="RK4 step (ms); default 0.005."),
+    dt: float = typer.Option(None, "--dt", help="RK4 step (ms); default "
+                             "simulate.DEFAULT_DT_MS (0.01 ms)."),
     out: Path = typer.Option(Path("tuned"), "--out", help="Output folder."),
 ) -> None:
     """Tune a parameter set; write params.toml, report.json, report.md, tuning.rrd."""
@@ -127,7 +128,8 @@ def run(target, ps, method: str, tol, budget, seed: int, dt, out: Path) -> None:
     write_text_atomic(out / "report.md", md)
     ev = res.final_eval
     if ev.aligned_exp is not None and ev.sustained[0]:
-        exp_al, mod_al = ev.aligned_exp[0], ev.aligned_model[0]
+        n_w = int(ev.window[0])  # the member's own aligned window
+        exp_al, mod_al = ev.aligned_exp[0, :n_w], ev.aligned_model[0, :n_w]
     else:
         exp_al = res.final_objective.exp
         mod_al = exp_al * float("nan")

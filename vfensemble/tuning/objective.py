@@ -13,10 +13,12 @@ and, for the global search, an aligned time-domain error (rms of the difference,
 spectral error (L2 distance of the amplitude spectra, cm, rms over channels), the L/R phase
 differences of the first harmonics and the closed fraction of each segment.
 
-[choice] In the population search the FFT length is the aligned common window (at most the
-experiment's length: 512 samples for 256 ms at 2000 Hz), so the barycenter formulas apply
-without zero-padding; the final report recomputes the thesis' numbers with
-`analysis.error_variables` at the thesis' FFT length.
+One computation for the search and the report: every member keeps its own aligned window
+(`align(..., own_window=True)`), cut to the stage's FFT length (128 or 512 points) and
+zero-padded to it when shorter (the interpolated FFT then refines the peak on the DTFT,
+`analysis.spectra`), so a member's numbers do not depend on the other members of its batch
+and equal `analysis.error_variables(exp, member, n_fft=...)`; the final report uses this
+same objective on the fine lengths.
 
 Short clips (fewer than 3 cycles, e.g. BAGLS: 30 frames at 4000 fps): the interpolated FFT
 cannot resolve them, so f0 comes from `analysis.short_clip_f0`, A0 and phase from a
@@ -117,6 +119,9 @@ class Evaluation:
     model_a0_cm: np.ndarray
     exp_h_cm: np.ndarray
     model_h_cm: np.ndarray
+    exp_phase_rad: np.ndarray  # (N, C) first-harmonic phases at the window's first sample
+    model_phase_rad: np.ndarray
+    window: np.ndarray  # (N,) samples of the member's own aligned window (0: none)
     aligned_model: np.ndarray | None = None  # (N, L, C) when requested
     aligned_exp: np.ndarray | None = None
 
@@ -148,6 +153,7 @@ class Evaluation:
             "phase_lr_err_deg": lst(self.phase_lr_err_deg),
             "closed_fraction_err": lst(self.closed_err),
             "delay_ms": float(self.delay_ms[i]),
+            "window_samples": int(self.window[i]),
             "exp_f0_hz": lst(self.exp_f0_hz), "model_f0_hz": lst(self.model_f0_hz),
             "exp_A0_cm": lst(self.exp_a0_cm), "model_A0_cm": lst(self.model_a0_cm),
             "exp_h_cm": lst(self.exp_h_cm), "model_h_cm": lst(self.model_h_cm),
@@ -259,53 +265,74 @@ class Objective:
             spectral_cm=np.full(n_mem, np.nan), phase_lr_err_deg=np.full((n_mem, nseg), np.nan),
             closed_err=np.full((n_mem, nseg), np.nan), delay_ms=np.full(n_mem, np.nan),
             exp_f0_hz=nan.copy(), model_f0_hz=nan.copy(), exp_a0_cm=nan.copy(),
-            model_a0_cm=nan.copy(), exp_h_cm=nan.copy(), model_h_cm=nan.copy())
+            model_a0_cm=nan.copy(), exp_h_cm=nan.copy(), model_h_cm=nan.copy(),
+            exp_phase_rad=nan.copy(), model_phase_rad=nan.copy(),
+            window=np.zeros(n_mem, dtype=np.int64))
         idx = np.flatnonzero(ok)
         if idx.size == 0:
             return out
         max_lag = max(2, min(self.exp.shape[0], model.shape[1]) // (2 if self.short else 4))
-        al = align(self.exp, safe[idx], self.fs, max_lag=max_lag)
-        e_w, m_w = al.exp, al.model
+        # Each member keeps its own aligned window (own_window), cut to the stage's FFT
+        # length: a member's numbers never depend on the batch it was simulated in, so the
+        # search and the final report agree (issue 5 problem 1).
+        al = align(self.exp, safe[idx], self.fs, max_lag=max_lag, own_window=True)
+        win = np.minimum(al.length, self.lengths.n_fft)
+        feats: dict[str, np.ndarray] = {}
+        for w_len in np.unique(win):
+            g = np.flatnonzero(win == w_len)
+            part = self._features(al.exp[g, :w_len], al.model[g, :w_len], nseg)
+            for k, v in part.items():
+                if k not in feats:
+                    feats[k] = np.full((idx.size,) + v.shape[1:], np.nan)
+                feats[k][g] = v
+        f_t, h_t, a_t = feats["f_tilde_hz"], feats["h_tilde_cm"], feats["a_tilde_cm"]
+        tol = self.tol
+        j = ((f_t / tol.f_hz) ** 2 + np.nanmean((h_t / tol.h_cm) ** 2, axis=1)
+             + np.nanmean((a_t / tol.a_cm) ** 2, axis=1)
+             + (feats["time_rms_cm"] / tol.a_cm) ** 2 + (feats["spectral_cm"] / tol.a_cm) ** 2)
+        good = np.isfinite(feats["model_f0_hz"]).all(axis=1) & np.isfinite(j)
+        sel = idx[good]
+        out.objective[sel] = j[good]
+        out.sustained[sel] = True
+        for name, val in feats.items():
+            getattr(out, name)[idx] = val
+        out.delay_ms[idx] = al.delay_ms
+        out.window[idx] = win
+        if keep_aligned:
+            n_w = int(win.max())
+            out.aligned_model = np.full((n_mem, n_w, c), np.nan)
+            out.aligned_exp = np.full((n_mem, n_w, c), np.nan)
+            past = (np.arange(n_w)[None, :] >= win[:, None])[..., None]
+            out.aligned_model[idx] = np.where(past, np.nan, al.model[:, :n_w])
+            out.aligned_exp[idx] = np.where(past, np.nan, al.exp[:, :n_w])
+        return out
+
+    def _features(self, e_w: np.ndarray, m_w: np.ndarray, nseg: int) -> dict[str, np.ndarray]:
+        """Error variables of aligned pairs (G, L, C) sharing one window length L."""
         fe, ae, pe = self._harmonics(e_w)
         fm, am, pm = self._harmonics(m_w)
         he = self._h(e_w, fe)
         hm = self._h(m_w, fm)
-        vib = np.isfinite(fm).all(axis=1)
-        f_t = np.mean(fe - fm, axis=1)
-        h_t, a_t = he - hm, ae - am
-        t_rms = np.sqrt(np.mean((e_w - m_w) ** 2, axis=(1, 2)))
-        _, se, _ = amplitude_spectrum(e_w, self.fs, axis=-2)
-        _, sm, _ = amplitude_spectrum(m_w, self.fs, axis=-2)
-        spec = np.sqrt(np.sum((se - sm) ** 2, axis=1).mean(axis=1))
+        n_fft = max(self.lengths.n_fft, e_w.shape[1])
+        _, se, _ = amplitude_spectrum(e_w, self.fs, n_fft=n_fft, axis=-2)
+        _, sm, _ = amplitude_spectrum(m_w, self.fs, n_fft=n_fft, axis=-2)
         d_ph = _phase_lr(pm, nseg) - _phase_lr(pe, nseg)
-        d_ph = np.degrees(np.angle(np.exp(1j * d_ph)))
-        d_cl = _closed_fraction(m_w) - _closed_fraction(e_w)
-        tol = self.tol
-        j = ((f_t / tol.f_hz) ** 2 + np.nanmean((h_t / tol.h_cm) ** 2, axis=1)
-             + np.nanmean((a_t / tol.a_cm) ** 2, axis=1) + (t_rms / tol.a_cm) ** 2
-             + (spec / tol.a_cm) ** 2)
-        good = vib & np.isfinite(j)
-        sel = idx[good]
-        out.objective[sel] = j[good]
-        out.sustained[sel] = True
-        for name, val in (("f_tilde_hz", f_t), ("h_tilde_cm", h_t), ("a_tilde_cm", a_t),
-                          ("time_rms_cm", t_rms), ("spectral_cm", spec),
-                          ("phase_lr_err_deg", d_ph), ("closed_err", d_cl),
-                          ("delay_ms", al.delay_ms), ("exp_f0_hz", fe), ("model_f0_hz", fm),
-                          ("exp_a0_cm", ae), ("model_a0_cm", am), ("exp_h_cm", he),
-                          ("model_h_cm", hm)):
-            getattr(out, name)[idx] = val
-        if keep_aligned:
-            out.aligned_model = np.full((n_mem,) + m_w.shape[1:], np.nan)
-            out.aligned_exp = np.full((n_mem,) + e_w.shape[1:], np.nan)
-            out.aligned_model[idx] = m_w
-            out.aligned_exp[idx] = e_w
-        return out
+        return {
+            "f_tilde_hz": np.mean(fe - fm, axis=1), "h_tilde_cm": he - hm,
+            "a_tilde_cm": ae - am,
+            "time_rms_cm": np.sqrt(np.mean((e_w - m_w) ** 2, axis=(1, 2))),
+            "spectral_cm": np.sqrt(np.sum((se - sm) ** 2, axis=1).mean(axis=1)),
+            "phase_lr_err_deg": np.degrees(np.angle(np.exp(1j * d_ph))),
+            "closed_err": _closed_fraction(m_w) - _closed_fraction(e_w),
+            "exp_f0_hz": fe, "model_f0_hz": fm, "exp_a0_cm": ae, "model_a0_cm": am,
+            "exp_h_cm": he, "model_h_cm": hm, "exp_phase_rad": pe, "model_phase_rad": pm,
+        }
 
     def _harmonics(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """First-harmonic (f0 Hz, A0, phase rad) of (N, L, C), each (N, C)."""
         if not self.short:
-            h = interpolated_fft(x, self.fs, axis=-2)
+            n_fft = max(self.lengths.n_fft, x.shape[-2])  # zero-padded when shorter
+            h = interpolated_fft(x, self.fs, n_fft=n_fft, axis=-2)
             return h.f0_hz, h.a0, h.phi0
         xc = np.moveaxis(x, -1, -2)  # (N, C, L)
         f, _ = short_clip_f0(xc, self.fs, fmin_hz=50.0, fmax_hz=min(1000.0, 0.45 * self.fs))

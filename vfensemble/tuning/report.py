@@ -1,9 +1,10 @@
 """`tune(...)`: the thesis stages and/or the global search against one waveform, and the
 report of what they reached (issue 5 section 1).
 
-The final set's numbers are recomputed with `analysis.error_variables` on the thesis' fine
-lengths (280 ms simulated, 256 ms of experiment, 512-point FFT; shortened for a shorter
-waveform) under the keys `f_err_hz`, `h_err_max_cm`, `A_err_max_cm`. The uncertainty comes
+The final set's numbers are the search objective's own row for that set on the thesis' fine
+lengths (280 ms simulated, 256 ms of experiment, 512-point FFT on the member's own aligned
+window; shortened for a shorter waveform), under the keys `f_err_hz`, `h_err_max_cm`,
+`A_err_max_cm`; `reached_tolerances` is read from those same numbers. The uncertainty comes
 from the near-optimal members (J within 5 % of the best) the final stage evaluated: the
 spread (min, max, std) of every parameter's factor on nominal and of (Q_lr, Q_ap) of
 MODEL.md section 5.
@@ -137,26 +138,13 @@ def _final_j(stages: list[StageResult]) -> float:
 def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], tracker: Tracker,
            tol: Tolerances, dt_ms: float | None, method: str) -> TuneResult:
     """The final evaluation on fine lengths, the thesis' numbers, uncertainty and Q."""
-    from ..analysis import error_variables
-
     obj = Objective(target, FINE, tol, Tracker(), dt_ms)
     ev = obj(Ensemble.from_sets([best]), "final", keep_aligned=True)
+    # One computation: the numbers printed and `reached_tolerances` come from this same row,
+    # which is the objective's own row for this member (issue 5 problems 1 and 2).
     final = ev.row(0)
-    thesis_numbers: dict[str, Any] = {}
-    if ev.sustained[0] and not obj.short:
-        from ..simulate import simulate
-
-        res = simulate([best], duration_ms=obj.lengths.sim_ms, dt_ms=dt_ms, fs_hz=obj.fs)
-        n_fft = obj.lengths.n_fft if obj.exp.shape[0] >= obj.lengths.n_fft else None
-        tv = error_variables(obj.exp, res.edges[0, obj.skip:], obj.fs, n_fft=n_fft)
-        thesis_numbers = {
-            "f_err_hz": float(tv["f_tilde_hz"]),
-            "h_err_max_cm": float(np.nanmax(np.abs(tv["h_tilde"]))),
-            "A_err_max_cm": float(np.nanmax(np.abs(tv["a_tilde"]))),
-            "h_err_cm": np.asarray(tv["h_tilde"]).tolist(),
-            "A_err_cm": np.asarray(tv["a_tilde"]).tolist(),
-            "n_fft": n_fft or int(tv["window_samples"]),
-        }
+    final["n_fft"] = obj.lengths.n_fft
+    final["reached_tolerances"] = bool(ev.within(tol)[0])
     last = stages[-1] if stages else None
     unc = ({"members": 0} if last is None or last.objective is None else
            uncertainty(*last.objective.archive(), best.n, best.body, best.aero))
@@ -173,10 +161,7 @@ def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], trac
                                                  "A_err_max_cm", "h_err_cm", "A_err_cm",
                                                  "time_rms_cm", "spectral_cm")}}
                    for s in stages],
-        "final": {**final, **thesis_numbers,
-                  "objective_row": {k: final[k] for k in ("f_err_hz", "h_err_max_cm",
-                                                          "A_err_max_cm")},
-                  "reached_tolerances": bool(ev.within(tol)[0])},
+        "final": final,
         "members_evaluated": tracker.members,
         "wall_s": tracker.wall_s,
         "Q": q_factors(best),

@@ -29,6 +29,10 @@ DURATION_MS = 256.0
 TRANSIENT_MS = 60.0  # onset from the thesis' initial condition, dropped before sampling
 OVERSAMPLE = 20  # simulate at 40 kHz so that the start phase is resolved to 0.025 ms
 SEED = 2012
+# The RK4 step the shipped twins were generated with (before the default became 0.01 ms):
+# pinned so that they regenerate bitwise; the tuning model runs at simulate.DEFAULT_DT_MS,
+# a small, realistic model mismatch (limit-cycle f0 within 0.05 %, benchmarks/results).
+TWIN_DT_MS = 0.005
 
 
 def pixel_cm(pixels: int = PIXELS, length_cm: float = GLOTTAL_LENGTH_CM) -> float:
@@ -41,7 +45,7 @@ def sustains(sets: list[ParameterSet], duration_ms: float = 280.0) -> tuple[np.n
     from ..analysis import classify_regimes
     from ..simulate import simulate
 
-    res = simulate(sets, duration_ms=duration_ms)
+    res = simulate(sets, duration_ms=duration_ms, dt_ms=TWIN_DT_MS)
     tail = res.edges[:, -400:]
     reg = classify_regimes(tail, res.fs_hz, res.diverged)
     names = [str(r) for r in reg.regime]
@@ -70,14 +74,14 @@ def camera(fine: np.ndarray, fine_fs_hz: float, rng: np.random.Generator, *,
 
 
 def make_twin(ps: ParameterSet, seed: int = SEED, *, duration_ms: float = DURATION_MS,
-              noise_px: float = NOISE_PX) -> Waveform:
+              noise_px: float = NOISE_PX, dt_ms: float = TWIN_DT_MS) -> Waveform:
     """The synthetic twin of `ps`: 256 ms at 2000 frames/s in cm (module docstring)."""
     from ..analysis import interpolated_fft
     from ..simulate import simulate
 
     fine_fs = FRAME_RATE_HZ * OVERSAMPLE
     total = TRANSIENT_MS + duration_ms + 25.0  # room for a start offset of one period
-    res = simulate([ps], duration_ms=total, fs_hz=fine_fs)
+    res = simulate([ps], duration_ms=total, dt_ms=dt_ms, fs_hz=fine_fs)
     skip = int(round(TRANSIENT_MS * fine_fs / 1000.0))
     fine = res.edges[0, skip:]
     f0 = float(np.nanmedian(interpolated_fft(fine, fine_fs, axis=0).f0_hz))
@@ -140,7 +144,9 @@ Every file here was made by the model, not by a camera. Each `<ID>.csv` is a 256
 errata on, c = value × nominal k, ζ2 = 0.2, aero global), produced by
 `vfensemble.tuning.twins.make_twin` and a camera model:
 
-1. simulate the subject from the thesis' initial condition (RK4, dt 0.005 ms) at 40 kHz;
+1. simulate the subject from the thesis' initial condition (RK4, dt {TWIN_DT_MS:g} ms, the
+   step they were generated with, `twins.TWIN_DT_MS`; the tuning model runs at
+   `simulate.DEFAULT_DT_MS`) at 40 kHz;
 2. drop the first {TRANSIENT_MS:g} ms (onset), then start at a random phase (uniform over one
    period, seeded);
 3. sample at {FRAME_RATE_HZ:g} frames/s, 512 frames;
