@@ -53,6 +53,21 @@ def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
     return write_text_atomic(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
 
 
+def read_toml(path: str | os.PathLike, error: type[Exception]) -> dict[str, Any]:
+    """Parse a TOML file; a missing or malformed file raises `error` naming the path."""
+    import tomllib
+
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a folder, not a TOML file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: invalid TOML ({exc})") from None
+
+
 def _json_default(obj: Any) -> Any:
     import numpy as np
 

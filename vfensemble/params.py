@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -528,14 +527,9 @@ def load_toml(path: str | Path) -> ParameterSet:
     `m = 0.9`, `k_R = [1.1, 1.0, 1.0]`, `d_L_up_2 = 0.018`, `kappa_R_lo_4 = 2.2`, `Ps = 0.01`.
     A list broadcasts over the remaining axes (e.g. segments).
     """
-    path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ParameterError(f"{path}: no such file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"{path}: invalid TOML ({exc})") from None
-    return params_from_mapping(doc, where=str(path))
+    from .io import read_toml
+
+    return params_from_mapping(read_toml(path, ParameterError), where=str(path))
 
 
 def params_from_mapping(doc: dict[str, Any], where: str = "params") -> ParameterSet:

@@ -49,7 +49,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -174,14 +173,9 @@ class SweepSpec:
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep spec TOML (module docstring); SpecError names file and field."""
-    path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise SpecError(f"{path}: no such file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise SpecError(f"{path}: invalid TOML ({exc})") from None
-    return spec_from_mapping(doc, str(path))
+    from ..io import read_toml
+
+    return spec_from_mapping(read_toml(path, SpecError), str(path))
 
 
 def _num(doc: dict, key: str, where: str, default: Any, *, integer: bool = False,
