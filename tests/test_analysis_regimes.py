@@ -88,3 +88,18 @@ def test_two_mass_sweep_leaves_periodic_at_small_q_raised_ps(model_runs):
     assert model_runs["sweep_0.4_0.015"][0] == "subharmonic"      # the period-2 orbit
     other = [k for k, v in model_runs.items() if k.startswith("sweep") and v != ("periodic", "1:1")]
     assert other and all(float(k.split("_")[1]) <= 0.4 for k in other)
+
+
+def test_two_mass_unlocked_folds_at_q03_ps0015():
+    """Q = 0.3, Ps = 0.015: the folds unlock (MODEL reading, issue 3). The two-mass model
+    needs ~0.5 s to leave its start transient there (at 280 ms it still looks locked), so
+    this run is 1 s long and the regime is judged on its last 256 ms."""
+    pytest.importorskip("taichi")
+    from vfensemble.params import preset
+    from vfensemble.simulate import simulate
+
+    res = simulate(preset("two-mass", q=0.3, Ps=0.015), duration_ms=1000, fs_hz=FS)
+    reg = classify_regimes(res.edges[:, -512:], FS, diverged=res.diverged)
+    assert reg.regime[0] == "quasiperiodic" and reg.lr_ratio[0] == "unlocked"
+    # the left fold runs near twice the right one's rate, but not locked at 2:1
+    assert 1.9 < reg.f_left_hz[0] / reg.f_right_hz[0] < 2.2
