@@ -137,3 +137,19 @@ def test_python_dash_m_help():
     out = subprocess.run([sys.executable, "-m", "vfensemble", "--help"], capture_output=True,
                          text=True, timeout=120)
     assert out.returncode == 0 and "simulate" in out.stdout and "bench" in out.stdout
+
+
+def test_cuda_only_when_available(tmp_path):
+    """--arch cuda is probed in a child process: without a GPU it is refused in one line
+    (Taichi would otherwise fall back to the CPU silently)."""
+    import subprocess
+
+    out = tmp_path / "cu"
+    proc = subprocess.run([sys.executable, "-m", "vfensemble", "simulate", "--arch", "cuda",
+                           "--duration", "10", "--out", str(out)], capture_output=True,
+                          text=True, timeout=300)
+    if proc.returncode == 0:  # a machine with CUDA
+        assert (out / "signals.csv").exists()
+    else:
+        assert proc.returncode == 2, proc.stderr
+        assert "no usable CUDA device" in proc.stderr and not out.exists()

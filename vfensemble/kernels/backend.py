@@ -45,6 +45,8 @@ def init(arch: str = "cpu", threads: int | None = None, fast_math: bool = True) 
         return _state["ti"]
     if arch not in ARCHES:
         raise ValueError(f"arch: expected one of {ARCHES}, got {arch!r}")
+    if arch == "cuda":
+        _probe_cuda()
     with _stdout_to_stderr():
         import taichi as ti
 
@@ -56,6 +58,32 @@ def init(arch: str = "cpu", threads: int | None = None, fast_math: bool = True) 
     _state["config"] = want
     _state["ti"] = ti
     return ti
+
+
+_PROBE = """
+import os, taichi as ti
+os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+ti.init(arch=ti.cuda, log_level=ti.ERROR)
+print(ti.lang.impl.current_cfg().arch.name)
+"""
+
+
+def _probe_cuda() -> None:
+    """Try CUDA in a child process first: a broken GPU stack can crash the process, and
+    Taichi silently falls back to the CPU when CUDA is missing."""
+    import subprocess
+
+    from ..errors import VfError
+
+    try:
+        out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True,
+                             timeout=120, env={**os.environ, "ENABLE_TAICHI_HEADER_PRINT": "0"})
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise VfError(f"--arch cuda: probing CUDA failed ({exc})") from None
+    arch = out.stdout.strip().splitlines()[-1] if out.stdout.strip() else ""
+    if out.returncode != 0 or arch != "cuda":
+        raise VfError(f"--arch cuda: no usable CUDA device here (Taichi reports "
+                      f"{arch or 'exit code ' + str(out.returncode)}); use --arch cpu")
 
 
 def initialized() -> tuple[str, int | None, bool] | None:
