@@ -132,10 +132,12 @@ class Evaluation:
         return int(np.argmin(self.objective))
 
     def within(self, tol: Tolerances) -> np.ndarray:
-        """Members meeting all three thesis tolerances."""
-        return (self.sustained & (np.abs(self.f_tilde_hz) <= tol.f_hz)
-                & (np.nanmax(np.abs(self.h_tilde_cm), axis=1) <= tol.h_cm)
-                & (np.nanmax(np.abs(self.a_tilde_cm), axis=1) <= tol.a_cm))
+        """Members meeting all three thesis tolerances, judged on the numbers `row` reports."""
+        h = np.array([_max_abs(r) for r in self.h_tilde_cm])
+        a = np.array([_max_abs(r) for r in self.a_tilde_cm])
+        with np.errstate(invalid="ignore"):
+            return (self.sustained & (np.abs(self.f_tilde_hz) <= tol.f_hz)
+                    & (h <= tol.h_cm) & (a <= tol.a_cm))
 
     def row(self, i: int) -> dict:
         """Member i's error variables as plain floats and lists (for report.json)."""
@@ -145,8 +147,8 @@ class Evaluation:
             "objective": float(self.objective[i]),
             "sustained": bool(self.sustained[i]),
             "f_err_hz": float(self.f_tilde_hz[i]),
-            "h_err_max_cm": float(np.nanmax(np.abs(self.h_tilde_cm[i]))),
-            "A_err_max_cm": float(np.nanmax(np.abs(self.a_tilde_cm[i]))),
+            "h_err_max_cm": _max_abs(self.h_tilde_cm[i]),
+            "A_err_max_cm": _max_abs(self.a_tilde_cm[i]),
             "h_err_cm": lst(self.h_tilde_cm), "A_err_cm": lst(self.a_tilde_cm),
             "time_rms_cm": float(self.time_rms_cm[i]),
             "spectral_cm": float(self.spectral_cm[i]),
@@ -245,6 +247,18 @@ class Objective:
             if tr.on_improve is not None:
                 tr.on_improve(self.best_set, tr.last_row, stage)
         return ev
+
+    def noise_floor(self, noise_cm: float, realizations: int = 16, seed: int = 0) -> float:
+        """Median J of the experiment against itself plus Gaussian noise of `noise_cm` rms
+        (one pixel): the objective a perfect model would reach through measurement noise
+        alone. Members closer to the best than this cannot be told apart by the data."""
+        if not (np.isfinite(noise_cm) and noise_cm > 0):
+            return 0.0
+        rng = np.random.default_rng(seed)
+        noisy = self.exp[None] + noise_cm * rng.standard_normal((realizations,)
+                                                               + self.exp.shape)
+        ev = self.compare(noisy, np.zeros(realizations, dtype=bool))
+        return float(np.median(ev.objective))
 
     def compare(self, model: np.ndarray, diverged: np.ndarray, keep_aligned: bool = False
                 ) -> Evaluation:
@@ -349,6 +363,23 @@ class Objective:
                                                                                np.nan)
             out[i] = np.where(np.isfinite(h), h, np.ptp(x[i], axis=0))
         return out
+
+
+def pixel_cm_of(target: Waveform) -> float:
+    """cm per pixel that the waveform's sidecar states (twin camera model, `extract`
+    calibration, `tune --px-cm`); NaN when it states none."""
+    meta = target.meta or {}
+    for v in (meta.get("pixel_cm"), meta.get("px_cm"),
+              (meta.get("calibration") or {}).get("cm_per_px")):
+        if v is not None and np.isfinite(float(v)) and float(v) > 0:
+            return float(v)
+    return float("nan")
+
+
+def _max_abs(x: np.ndarray) -> float:
+    """max |x| over the finite entries; NaN when there are none (a non-vibrating member)."""
+    x = np.abs(x[np.isfinite(x)])
+    return float(x.max()) if x.size else float("nan")
 
 
 def _cycles_in(x: np.ndarray, fs_hz: float) -> float:

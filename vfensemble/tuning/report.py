@@ -5,7 +5,8 @@ The final set's numbers are the search objective's own row for that set on the t
 lengths (280 ms simulated, 256 ms of experiment, 512-point FFT on the member's own aligned
 window; shortened for a shorter waveform), under the keys `f_err_hz`, `h_err_max_cm`,
 `A_err_max_cm`; `reached_tolerances` is read from those same numbers. The uncertainty comes
-from the near-optimal members (J within 5 % of the best) the final stage evaluated: the
+from the near-optimal members (J within 5 % of the best plus the objective's noise floor,
+the J that one pixel of measurement noise alone gives) the final stage evaluated: the
 spread (min, max, std) of every parameter's factor on nominal and of (Q_lr, Q_ap) of
 MODEL.md section 5.
 """
@@ -24,7 +25,7 @@ from ..errors import SpecError
 from ..params import ParameterSet, factors_on_nominal, layout
 from ..waveform import Waveform
 from .global_search import global_search
-from .objective import FINE, Objective, Tolerances, Tracker
+from .objective import FINE, Objective, Tolerances, Tracker, pixel_cm_of
 from .thesis import StageResult, thesis_tune
 
 METHODS = ("thesis", "global", "both")
@@ -45,16 +46,21 @@ class TuneResult:
 
 
 def uncertainty(values: np.ndarray, j: np.ndarray, n: int, body: str, aero: str,
-                fraction: float = NEAR_FRACTION) -> dict[str, Any]:
-    """Spread of the members with J ≤ (1 + fraction) J_best among vibrating members."""
+                fraction: float = NEAR_FRACTION, noise_j: float = 0.0) -> dict[str, Any]:
+    """Spread of the vibrating members with J ≤ (1 + fraction) J_best + noise_j, noise_j
+    the objective's noise floor (`Objective.noise_floor`: what one pixel of measurement
+    noise alone adds to J), so that a clip whose numbers the noise moves more (a short
+    clip) admits more members."""
     ok = np.isfinite(j) & (j < 1e4)
     if not ok.any():
         return {"members": 0, "note": "no vibrating member"}
     jb = float(np.min(j[ok]))
-    near = ok & (j <= jb * (1 + fraction) + 1e-12)
+    threshold = jb * (1 + fraction) + noise_j + 1e-12
+    near = ok & (j <= threshold)
     ens = Ensemble(values[near], n, body, aero, validate=False)
     q = factors_from_arrays(ens["m"], ens["k"])
     out: dict[str, Any] = {"members": int(near.sum()), "fraction": fraction,
+                           "noise_objective": noise_j, "threshold": threshold,
                            "best_objective": jb}
     for key in ("Q_lr", "Q_ap"):
         v = np.asarray(q[key])
@@ -146,8 +152,10 @@ def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], trac
     final["n_fft"] = obj.lengths.n_fft
     final["reached_tolerances"] = bool(ev.within(tol)[0])
     last = stages[-1] if stages else None
+    noise_j = obj.noise_floor(pixel_cm_of(target))
     unc = ({"members": 0} if last is None or last.objective is None else
-           uncertainty(*last.objective.archive(), best.n, best.body, best.aero))
+           uncertainty(*last.objective.archive(), best.n, best.body, best.aero,
+                       noise_j=noise_j))
     channels = list(target.channels)
     report: dict[str, Any] = {
         "waveform": target.source,
@@ -208,7 +216,8 @@ def report_markdown(rep: dict[str, Any]) -> str:
     lines += ["", "## Asymmetry (MODEL.md section 5)", "",
               f"Q_lr = {rep['Q_lr']:.4f}, Q_ap = {rep['Q_ap']:.4f}"]
     if u.get("members"):
-        lines.append(f"near-optimal members (J within {100 * u['fraction']:g} % of the best): "
+        lines.append(f"near-optimal members (J within {100 * u['fraction']:g} % of the best "
+                     f"plus the noise floor {u['noise_objective']:.3g}): "
                      f"{u['members']}; Q_lr {u['Q_lr']['min']:.4f}..{u['Q_lr']['max']:.4f}, "
                      f"Q_ap {u['Q_ap']['min']:.4f}..{u['Q_ap']['max']:.4f}")
     lines += ["", "## What the automation did", ""]
