@@ -66,8 +66,13 @@ def bench_ensemble(n_members: int, seed: int = 0) -> Ensemble:
                                 k=base.k[None] * rng.uniform(0.9, 1.1, (n_members, 2, 2, 3)))
 
 
+ANALYSIS_MEMBERS = 10000  # the issue's yardstick: 10,000 members of 256 ms
+
+
 def time_taichi(n_members: int, duration_ms: float, dt_ms: float, budget_mb: float,
                 keep_tail: int = 0) -> tuple[dict[str, Any], np.ndarray | None]:
+    """Time one ensemble; keep the last `keep_tail` samples of at most ANALYSIS_MEMBERS
+    members for the analysis timing (so that the memory reported stays the chunks')."""
     ens = bench_ensemble(n_members)
     n_samples, _, n_steps = step_plan(duration_ms, dt_ms, 2000.0)
     tails = []
@@ -75,8 +80,9 @@ def time_taichi(n_members: int, duration_ms: float, dt_ms: float, budget_mb: flo
         t0 = time.perf_counter()
         for _, chunk in iter_chunks(ens, duration_ms=duration_ms, dt_ms=dt_ms,
                                     budget_mb=budget_mb):
-            if keep_tail:
-                tails.append(chunk.edges[:, -keep_tail:].copy())
+            kept = sum(t.shape[0] for t in tails)
+            if keep_tail and kept < ANALYSIS_MEMBERS:
+                tails.append(chunk.edges[:ANALYSIS_MEMBERS - kept, -keep_tail:].copy())
         seconds = time.perf_counter() - t0
     run = {"n_members": n_members, "seconds": seconds,
            "members_per_s": n_members / seconds,
@@ -112,10 +118,10 @@ def run_bench(sizes: tuple[int, ...] = (1, 1000, 10000), duration_ms: float = 28
     time_taichi(1, 5.0, dt_ms, budget_mb)  # compile outside the timings
     runs = []
     tail = None
-    biggest = max(sizes)
+    analysed = min(sizes, key=lambda n: (abs(n - ANALYSIS_MEMBERS), -n))
     for n in sizes:
         run, t = time_taichi(n, duration_ms, dt_ms, budget_mb,
-                             keep_tail=512 if analysis and n == biggest else 0)
+                             keep_tail=512 if analysis and n == analysed else 0)
         runs.append(run)
         tail = t if t is not None else tail
     sp = time_scipy(scipy_members, duration_ms)
@@ -134,8 +140,11 @@ def run_bench(sizes: tuple[int, ...] = (1, 1000, 10000), duration_ms: float = 28
         t0 = time.perf_counter()
         classify_regimes(tail, 2000.0)
         a_s = time.perf_counter() - t0
-        out["analysis"] = {"n_members": int(tail.shape[0]), "seconds": a_s,
-                           "ratio_to_simulation": a_s / best["seconds"]}
+        sim = next(r for r in runs if r["n_members"] == analysed)
+        sim_s = sim["seconds"] * tail.shape[0] / sim["n_members"]
+        out["analysis"] = {"n_members": int(tail.shape[0]), "tail_ms": tail.shape[1] / 2.0,
+                           "seconds": a_s,
+                           "ratio_to_simulation": a_s / sim_s}
     return out
 
 
@@ -157,6 +166,7 @@ def format_bench(res: dict[str, Any]) -> str:
                      f"{100 * res['per_member_cost_spread']:.1f}%")
     if "analysis" in res:
         a = res["analysis"]
-        lines.append(f"regime analysis of {a['n_members']} members x 256 ms: {a['seconds']:.2f} s"
+        lines.append(f"regime analysis of {a['n_members']} members x {a['tail_ms']:g} ms: "
+                     f"{a['seconds']:.2f} s"
                      f" = {a['ratio_to_simulation']:.3f} of their simulation time")
     return "\n".join(lines)
