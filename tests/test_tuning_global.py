@@ -60,3 +60,19 @@ def test_global_search_is_deterministic_for_a_seed():
     assert np.array_equal(runs[0].best.to_vector(), runs[1].best.to_vector())
     assert runs[0].members == 49
     assert runs[0].row["objective"] <= runs[0].objective.archive()[1][0]
+
+
+def test_stalled_runs_restart_with_a_doubled_population_within_the_budget():
+    from vfensemble.tuning.global_search import global_search
+    from vfensemble.tuning.objective import COARSE
+
+    wf = read_waveform(SYNTHETIC_DIR / "H1.csv")
+    res = global_search(wf, nominal(), Tolerances(), Tracker(), budget=260, seed=7,
+                        lengths=COARSE, stall_generations=1)
+    runs = [a for a in res.actions if a.startswith("global run")]
+    assert len(runs) >= 2 and "(population 16)" in runs[0] and "(population 32)" in runs[1]
+    assert res.members <= 260
+    # Each restart starts from the best so far: the best J never rises over the runs.
+    js = [float(a.rsplit("best J ", 1)[1]) for a in runs]
+    assert all(b <= a for a, b in zip(js, js[1:], strict=False))
+    assert res.row["objective"] == min(res.objective.archive()[1])

@@ -9,7 +9,10 @@ positions d per fold and segment (both layers, ±0.02 cm); Ps as a log-factor in
 The base set sits at the centre (0.5) of every coordinate. Boundaries: mirror reflection.
 
 CMA-ES after Hansen (2016, "The CMA Evolution Strategy: A Tutorial"): weighted recombination
-of the best half, cumulative step-size adaptation, rank-one and rank-μ covariance updates.
+of the best half, cumulative step-size adaptation, rank-one and rank-μ covariance updates;
+IPOP restarts (Auger & Hansen 2005) from the best point so far, population doubled and step
+size reset, whenever a run stalls (no relative improvement of 1e-4 in 40 generations) or its
+step size collapses, while member budget is left.
 Every draw comes from one seeded numpy Generator, and the kernel is deterministic, so a run
 is repeatable for a given seed. Objective: `objective.Objective` (thesis error variables,
 aligned time-domain and spectral errors, non-vibrating members penalized).
@@ -117,14 +120,48 @@ class CMAState:
 def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker: Tracker,
                   *, budget: int = 6000, seed: int = 0, popsize: int | None = None,
                   sigma0: float = 0.15, lengths: Lengths = FINE, dt_ms: float | None = None,
-                  stall_generations: int = 40) -> StageResult:
-    """CMA-ES from `base` (the centre of the space) for at most `budget` members."""
+                  stall_generations: int = 40, restarts: int = 4) -> StageResult:
+    """CMA-ES from `base` (the centre of the space) for at most `budget` members, restarted
+    (IPOP: population doubled, step size reset) from the best point so far whenever a run
+    stalls or its step size collapses, while budget is left (Auger & Hansen 2005)."""
     sp = space(base)
     obj = Objective(target, lengths, tol, tracker, dt_ms)
     m0, t0 = tracker.members, tracker.wall_s
     rng = np.random.default_rng(seed)
     d = sp.dim
     lam = popsize or max(16, 4 + int(3 * np.log(d)))
+    actions: list[str] = []
+    # The centre (the base set) first, so the search never returns worse than its start.
+    ev = obj(sp.ensemble(np.full((1, d), 0.5)), "global: start")
+    best = (float(ev.objective[0]), np.full(d, 0.5), ev.row(0))
+    if not ev.sustained[0]:
+        actions.append("global: the start set does not vibrate; the search begins from it "
+                       "with non-vibrating members penalized")
+    for run in range(restarts + 1):
+        left = budget - (tracker.members - m0)
+        if left < lam:
+            break
+        best, reason = _cma_run(obj, sp, best, lam, sigma0, rng, left, stall_generations,
+                                label=f"global: run {run + 1}")
+        actions.append(f"global run {run + 1} (population {lam}): {reason}; best J "
+                       f"{best[0]:.4g}")
+        if reason.startswith("member budget"):
+            break
+        lam *= 2
+    best_j, best_x, r = best
+    ps = sp.ensemble(best_x[None]).member(0).replace(name=f"{base.name or 'set'} (global)")
+    reached = (r["sustained"] and abs(r["f_err_hz"]) <= tol.f_hz
+               and r["h_err_max_cm"] <= tol.h_cm and r["A_err_max_cm"] <= tol.a_cm)
+    return StageResult("global", ps, r, tracker.members - m0, tracker.wall_s - t0,
+                       bool(reached), actions, obj)
+
+
+def _cma_run(obj: Objective, sp: Space, best: tuple[float, np.ndarray, dict], lam: int,
+             sigma0: float, rng: np.random.Generator, budget: int, stall_generations: int,
+             label: str) -> tuple[tuple[float, np.ndarray, dict], str]:
+    """One CMA-ES run (Hansen 2016) of population `lam` centred on the best point so far;
+    returns the (J, x, row) best over this run and the runs before, and why it stopped."""
+    d = sp.dim
     mu = lam // 2
     w = np.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
     w /= w.sum()
@@ -135,16 +172,10 @@ def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker
     c_1 = 2 / ((d + 1.3) ** 2 + mu_eff)
     c_mu = min(1 - c_1, 2 * (mu_eff - 2 + 1 / mu_eff) / ((d + 2) ** 2 + mu_eff))
     chi_n = np.sqrt(d) * (1 - 1 / (4 * d) + 1 / (21 * d * d))
-    st = CMAState(np.full(d, 0.5), sigma0, np.eye(d), np.zeros(d), np.zeros(d))
-    actions: list[str] = []
-    best_j, best_x, best_row, stall = np.inf, np.full(d, 0.5), None, 0
-    # The centre (the base set) first, so the search never returns worse than its start.
-    ev = obj(sp.ensemble(best_x[None]), "global: start")
-    best_j, best_row = float(ev.objective[0]), ev.row(0)
-    if not ev.sustained[0]:
-        actions.append("global: the start set does not vibrate; the search begins from it "
-                       "with non-vibrating members penalized")
-    while tracker.members - m0 + lam <= budget:
+    best_j, best_x, best_row = best
+    st = CMAState(best_x.copy(), sigma0, np.eye(d), np.zeros(d), np.zeros(d))
+    used, stall = 0, 0
+    while used + lam <= budget:
         vals, vecs = np.linalg.eigh(st.cov)
         vals = np.maximum(vals, 1e-20)
         b_d = vecs * np.sqrt(vals)
@@ -153,11 +184,12 @@ def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker
         x = reflect(st.mean + st.sigma * y)
         # The reflected point is the one evaluated and the one the update learns from.
         y = (x - st.mean) / st.sigma
-        ev = obj(sp.ensemble(x), f"global: generation {st.generation + 1}")
+        ev = obj(sp.ensemble(x), f"{label} generation {st.generation + 1}")
+        used += lam
         order = np.argsort(ev.objective, kind="stable")
         if ev.objective[order[0]] < best_j * (1 - 1e-4):
-            best_j, best_x, best_row = float(ev.objective[order[0]]), x[order[0]].copy(), \
-                ev.row(int(order[0]))
+            best_j, best_x = float(ev.objective[order[0]]), x[order[0]].copy()
+            best_row = ev.row(int(order[0]))
             stall = 0
         else:
             stall += 1
@@ -179,20 +211,10 @@ def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker
         st.sigma *= float(np.exp((c_sigma / d_sigma) * (np.linalg.norm(st.p_sigma) / chi_n - 1)))
         st.sigma = min(st.sigma, 0.5)
         if st.sigma < 1e-5:
-            actions.append(f"global: step size converged after {st.generation} generations")
-            break
+            return (best_j, best_x, best_row), (f"step size converged after {st.generation} "
+                                                "generations")
         if stall >= stall_generations:
-            actions.append(f"global: no improvement in {stall} generations; stopped after "
-                           f"{st.generation} generations")
-            break
-    else:
-        pass
-    if tracker.members - m0 + lam > budget:
-        actions.append(f"global: member budget reached after {st.generation} generations "
-                       f"({tracker.members - m0} members)")
-    best = sp.ensemble(best_x[None]).member(0).replace(name=f"{base.name or 'set'} (global)")
-    r = best_row
-    reached = (r["sustained"] and abs(r["f_err_hz"]) <= tol.f_hz
-               and r["h_err_max_cm"] <= tol.h_cm and r["A_err_max_cm"] <= tol.a_cm)
-    return StageResult("global", best, r, tracker.members - m0, tracker.wall_s - t0,
-                       bool(reached), actions, obj)
+            return (best_j, best_x, best_row), (f"no improvement in {stall} generations; "
+                                                f"stopped after {st.generation} generations")
+    return (best_j, best_x, best_row), (f"member budget reached after {st.generation} "
+                                        f"generations ({used} members)")
