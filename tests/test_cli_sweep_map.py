@@ -61,7 +61,7 @@ def test_map_of_a_folder(swept):
     cells = pd.read_parquet(root / "maps" / "cells.parquet")
     assert cells["n_members"].sum() == 8
     rec = read_recording(root / "maps" / "map.rrd")
-    assert rec["/members"][0].num_rows == 8
+    assert sum(b.num_rows for b in rec["/members"] if "regime" in b.schema.names) == 8
 
 
 def test_map_with_spec_sweeps_then_reuses(swept, tmp_path):

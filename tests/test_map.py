@@ -99,12 +99,18 @@ def test_files_and_recording(maps, members, tmp_path):
                    "/plane/sustained_fraction/image", "/plane/sustained_fraction/values",
                    "/axes/regime/cells", "/members", "/subjects", "/summary"):
         assert entity in rec, entity
-    subj = rec["/plane/classifier/subjects"][0]
+    # Rerun's batcher may split an entity over several chunks (it flushes on time as well
+    # as size, so the split depends on the machine's load): read every chunk.
+    def with_column(entity, column):
+        return [b for b in rec[entity] if column in b.schema.names]
+
+    subj = with_column("/plane/classifier/subjects", "Points2D:labels")[0]
     assert len(subj.column("Points2D:labels").to_pylist()[0]) == 14
-    table = rec["/members"][0]
-    assert table.num_rows == len(members)
-    assert table.column("regime").to_pylist()[0] == [members["regime"][0]]
-    vals = rec["/plane/sustained_fraction/values"][0].column("Tensor:data").to_pylist()[0][0]
+    tables = with_column("/members", "regime")
+    assert sum(t.num_rows for t in tables) == len(members)
+    assert tables[0].column("regime").to_pylist()[0] == [members["regime"][0]]
+    vals = with_column("/plane/sustained_fraction/values",
+                       "Tensor:data")[0].column("Tensor:data").to_pylist()[0][0]
     assert vals["shape"] == [6, 8] and vals["names"] == ["Q_ap", "Q_lr"]
     data = np.asarray(vals["buffer"], dtype=np.float64).reshape(6, 8)
     # Row 0 of the image is the top of the plane (largest Q_ap).
