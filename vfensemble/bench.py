@@ -4,7 +4,7 @@ Integrates seven-mass ensembles (nominal set with ±10% jitter on m and k, seede
 280 ms at the default dt and reports members/s, member-steps/s, simulated seconds per wall
 second and the peak resident memory during each run; in the same run it times scipy's
 solve_ivp (RK45, rtol 1e-6, the plain-numpy right-hand side) on 3 members, and the
-vectorized regime analysis of the largest ensemble's 256 ms tail against its simulation.
+vectorized regime analysis of (at most) 10,000 members' 256 ms tails against their simulation.
 """
 
 from __future__ import annotations
