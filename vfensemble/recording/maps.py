@@ -29,6 +29,12 @@ CONTINUOUS = (("sustained_fraction", "viridis", (0.0, 1.0)), ("f0_hz", "magma", 
               ("amplitude_cm", "cividis", None))
 
 
+def _is_text(col) -> bool:
+    import pandas as pd
+
+    return col.dtype == object or pd.api.types.is_string_dtype(col.dtype)
+
+
 def _flip(img: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(img[::-1])
 
@@ -121,7 +127,9 @@ def write_maps_recording(path: str | Path, maps, members, *, regime_names: tuple
                                          Q_lr=s["Q_lr"].to_numpy(), Q_ap=s["Q_ap"].to_numpy()),
                 static=True)
         table = members.iloc[:MAX_TABLE_ROWS]
-        cols = {c: (table[c].to_numpy().astype(str) if table[c].dtype == object
+        # Text columns as fixed-width numpy strings: an object array of Python strings
+        # (pandas' `str` dtype) would be sent as lists of characters.
+        cols = {c: (np.asarray(table[c], dtype=str) if _is_text(table[c])
                     else table[c].to_numpy()) for c in table.columns if c != "member"}
         rec.send_columns("members", indexes=[rr.TimeColumn(
             "member", sequence=table["member"].to_numpy())],
