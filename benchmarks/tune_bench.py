@@ -3,6 +3,23 @@ the thesis stages and for the global search, on the synthetic twins (256 ms at 2
 each from the nominal set. Not a test: timings on a shared machine are noisy.
 
     python benchmarks/tune_bench.py [--subjects H1,U1] [--budget 6000] [--seed 0]
+
+Measured (commit after a127977: own aligned windows, IPOP restarts; dt 0.01 ms; 2 shared
+cores, another engineer's tests running; each tune from the nominal set, seed 0, global
+budget 6000):
+
+| subject | method | members | wall (s) | f~ (Hz) | max abs h~ (cm) | max abs A~ (cm) | met | Q_lr tuned / true | Q_ap tuned / true |
+|---|---|---|---|---|---|---|---|---|---|
+| H1 | thesis | 575 | 4.0 | -0.452 | 0.0088 | 0.0049 | yes | 1.005 / 1.016 | 1.000 / 1.078 |
+| H1 | global | 5985 | 108.5 | +0.028 | 0.0070 | 0.0069 | yes | 1.241 / 1.016 | 2.530 / 1.078 |
+| P1 | thesis | 602 | 5.4 | -1.030 | 0.0109 | 0.0028 | no | 1.081 / 1.167 | 1.000 / 1.500 |
+| P1 | global | 5985 | 111.5 | +0.034 | 0.0067 | 0.0054 | yes | 1.297 / 1.167 | 1.903 / 1.500 |
+| U1 | thesis | 617 | 6.4 | +0.213 | 0.0317 | 0.0195 | no | 1.187 / 1.140 | 1.000 / 1.045 |
+| U1 | global | 5985 | 96.6 | -0.076 | 0.0293 | 0.0185 | no | 1.528 / 1.140 | 1.956 / 1.045 |
+
+A global tune of a 256 ms twin fits in the 3-minute target (97-112 s). Meeting the thesis'
+tolerances does not pin the asymmetry factors: H1 and P1 meet them with Q_lr 0.22 and 0.13
+off; those error variables (and this objective) leave Q_lr and Q_ap poorly identified.
 """
 
 from __future__ import annotations
@@ -28,10 +45,10 @@ def main() -> None:
     from vfensemble.asymmetry import asymmetry_factors
 
     print("subject method members wall_s f_err_hz h_err_max_cm A_err_max_cm met "
-          "Q_lr Q_lr_true", flush=True)
+          "Q_lr Q_lr_true Q_ap Q_ap_true", flush=True)
     for sid in args.subjects.split(","):
         wf = read_waveform(SYNTHETIC_DIR / f"{sid}.csv")
-        q_true = float(asymmetry_factors(subject(sid))["Q_lr"])
+        q_true = asymmetry_factors(subject(sid))
         for method in args.methods.split(","):
             t0 = time.perf_counter()
             res = tune(wf, nominal(), method=method,
@@ -40,7 +57,9 @@ def main() -> None:
             f = res.report["final"]
             print(f"{sid} {method} {res.report['members_evaluated']} {wall:.1f} "
                   f"{f['f_err_hz']:+.3f} {f['h_err_max_cm']:.4f} {f['A_err_max_cm']:.4f} "
-                  f"{f['reached_tolerances']} {res.report['Q_lr']:.3f} {q_true:.3f}",
+                  f"{f['reached_tolerances']} {res.report['Q_lr']:.3f} "
+                  f"{float(q_true['Q_lr']):.3f} {res.report['Q_ap']:.3f} "
+                  f"{float(q_true['Q_ap']):.3f}",
                   flush=True)
 
 
