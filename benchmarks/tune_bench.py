@@ -4,11 +4,11 @@ each from the nominal set. Not a test: timings on a shared machine are noisy.
 
     python benchmarks/tune_bench.py [--subjects H1,U1] [--budget 6000] [--seed 0]
 
-Measured (commit after a127977: own aligned windows, IPOP restarts; dt 0.01 ms; 2 shared
-cores, another engineer's tests running; each tune from the nominal set, seed 0, global
-budget 6000):
+Measured (Q as tuned / true; code of a127977: own aligned windows, IPOP restarts; dt 0.01
+ms; 2 shared cores, another engineer's tests running; each tune from the nominal set, seed
+0, global budget 6000):
 
-| subject | method | members | wall (s) | f~ (Hz) | max abs h~ (cm) | max abs A~ (cm) | met | Q_lr tuned / true | Q_ap tuned / true |
+| subject | method | members | wall s | f~ Hz | max|h~| cm | max|A~| cm | met | Q_lr | Q_ap |
 |---|---|---|---|---|---|---|---|---|---|
 | H1 | thesis | 575 | 4.0 | -0.452 | 0.0088 | 0.0049 | yes | 1.005 / 1.016 | 1.000 / 1.078 |
 | H1 | global | 5985 | 108.5 | +0.028 | 0.0070 | 0.0069 | yes | 1.241 / 1.016 | 2.530 / 1.078 |
