@@ -221,3 +221,12 @@ def test_mirrored_swaps_folds():
     np.testing.assert_array_equal(mir.m[0], p1.m[1])
     np.testing.assert_array_equal(mir.d[1], p1.d[0])
     assert isinstance(mir, ParameterSet)
+
+
+def test_public_api_names_resolve():
+    import vfensemble
+
+    for name in vfensemble.__all__:
+        assert getattr(vfensemble, name) is not None, name
+    for name in ("tune", "sweep", "PlaneClassifier"):
+        assert callable(getattr(vfensemble, name)), name

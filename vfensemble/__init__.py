@@ -37,7 +37,7 @@ def __getattr__(name: str):
         "classify": ("classify", "classify"),
         "default_classifier": ("classify", "default_classifier"),
         "PlaneClassifier": ("classify", "PlaneClassifier"),
-        "tune": ("tuning", "tune"),
+        "tune": ("tuning.report", "tune"),
         "sweep": ("sweep", "run_sweep"),
     }
     if name not in lazy:
