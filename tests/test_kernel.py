@@ -12,6 +12,25 @@ from vfensemble.params import nominal, preset, subject
 from vfensemble.reference import Reference
 from vfensemble.simulate import initial_state, simulate
 
+def five_segments():
+    """An n = 5 chain (after Wong et al. 1991): the nominal cover split over five segments."""
+    from vfensemble.params import ParameterSet
+
+    n, nom = 5, nominal()
+
+    def per_layer(a, count=n, scale=1.0):
+        return np.broadcast_to(a[:, :, :1] * scale, (2, 2, count)).copy()
+
+    return ParameterSet(
+        m=per_layer(nom.m, scale=0.6), k=per_layer(nom.k, scale=0.6),
+        kappa_s=np.full((2, n), 0.6 * 0.00067), kappa=per_layer(nom.kappa, n + 1),
+        c=per_layer(nom.c, scale=0.6),
+        d=np.broadcast_to(np.linspace(0.0045, 0.032, n), (2, 2, n)).copy(),
+        zeta_open=np.full((2, 2, n), 0.4), zeta_closed=np.full((2, 2, n), 0.8),
+        m_body=nom.m_body, k_body=nom.k_body, zeta_body=nom.zeta_body,
+        L=np.full(n, 0.24), w=np.full(n, 0.15), Ps=0.008, name="five")
+
+
 CASES = [
     ("nominal global", lambda: nominal()),
     ("nominal segment", lambda: nominal(aero="segment")),
@@ -23,6 +42,7 @@ CASES = [
     ("two-mass Q=0.6", lambda: preset("two-mass", q=0.6)),
     ("two-mass segment", lambda: preset("two-mass", aero="segment")),
     ("three-mass", lambda: preset("three-mass")),
+    ("five segments", five_segments),
 ]
 
 

@@ -51,7 +51,9 @@ def init(arch: str = "cpu", threads: int | None = None, fast_math: bool = True) 
         import taichi as ti
 
         kwargs: dict[str, Any] = dict(default_fp=ti.f64, fast_math=fast_math,
-                                      log_level=ti.WARN, offline_cache=True)
+                                      log_level=ti.WARN, offline_cache=True,
+                                      # the state vector is unrolled on purpose (S = 4(2n+1))
+                                      unrolling_limit=0)
         if threads:
             kwargs["cpu_max_num_threads"] = int(threads)
         ti.init(arch=ti.cpu if arch == "cpu" else ti.cuda, **kwargs)
