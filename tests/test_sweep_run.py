@@ -107,3 +107,56 @@ def test_dask_local_cluster_gives_the_identical_table(spec, local, tmp_path):
     summary = run_sweep(spec, tmp_path / "dask", workers=2, progress=False)
     assert summary["workers"] == 2 and summary["shards_run"] == 2
     pd.testing.assert_frame_equal(read_members(tmp_path / "dask"), df)
+
+
+def test_a_lost_worker_shard_is_retried(tmp_path):
+    """Kill a worker process while it runs a shard: Dask reruns that shard elsewhere and the
+    table equals a local run's."""
+    import logging
+    import os
+    import signal
+    import threading
+    import time
+
+    from dask.distributed import Client, LocalCluster
+
+    doc = {**DOC, "duration_ms": 200.0, "tail_ms": 100.0, "shard_members": 3}
+    spec = spec_from_mapping(doc, "lost.toml")
+    local = run_sweep(spec, tmp_path / "local", progress=False)
+    assert local["shards_run"] == 4
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.CRITICAL)
+    client = Client(cluster)
+    try:
+        done: dict = {}
+
+        def sweep():
+            try:
+                done["summary"] = run_sweep(spec, tmp_path / "dask",
+                                            scheduler=cluster.scheduler_address,
+                                            progress=False)
+            except Exception as exc:  # surfaced by the assertion below
+                done["error"] = exc
+
+        thread = threading.Thread(target=sweep)
+        thread.start()
+        killed = None
+        deadline = time.monotonic() + 120
+        while killed is None and time.monotonic() < deadline and thread.is_alive():
+            busy = client.processing()  # worker address -> keys in progress
+            for addr, keys in busy.items():
+                if any(str(k).startswith("vfensemble-shard") for k in keys):
+                    pid = client.run(os.getpid, workers=[addr])[addr]
+                    os.kill(pid, signal.SIGKILL)
+                    killed = addr
+                    break
+            time.sleep(0.05)
+        thread.join(timeout=300)
+        assert killed is not None, "no shard was seen running"
+        assert "error" not in done, done.get("error")
+        assert done["summary"]["shards_run"] == 4
+    finally:
+        client.close()
+        cluster.close()
+    pd.testing.assert_frame_equal(read_members(tmp_path / "dask"),
+                                  read_members(tmp_path / "local"))
