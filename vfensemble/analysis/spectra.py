@@ -124,33 +124,43 @@ def interpolate_peak(spec: np.ndarray, k: np.ndarray, window: str = "rect",
     return delta, mag, phase
 
 
-def _dtft_peak(xw: np.ndarray, k: np.ndarray, n_fft: int, iterations: int = 48
+def _dtft_peak(xw: np.ndarray, k: np.ndarray, n_fft: int, iterations: int = 8
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Maximise |DTFT| of the windowed rows `xw` (..., L) within ±1 bin of `k` (...).
 
     Used when the window is zero-padded (L < N): there the N-point barycenter formulas do
-    not hold, but the DTFT peak is still exact for a complex exponential. Golden-section
-    search (|X| is unimodal on the main lobe); returns (δ in bins of N, |X|, phase).
+    not hold, but the DTFT peak is still exact for a complex exponential. Newton's method on
+    P(ν) = |X(ν)|², X(ν) = Σ_n x_n e^{−j2πνn/N}, from the parabola through |X| at the bins
+    k − 1, k, k + 1: P' and P'' come from the same exponentials as X (X' and X'' weight the
+    samples by −jω_n and −ω_n²), so each step costs one DTFT evaluation where a bracketing
+    search needs dozens; steps are limited to a quarter bin and to [k − 1, k + 1], and where
+    P is not concave the step goes uphill by a quarter bin. Returns (δ in bins of N, |X|,
+    phase).
     """
-    t = np.arange(xw.shape[-1])
+    w = 2.0 * np.pi * np.arange(xw.shape[-1]) / n_fft  # rad per bin of ν, per sample
 
     def dtft(nu: np.ndarray) -> np.ndarray:
-        return np.einsum("...n,...n->...", xw,
-                         np.exp(-2j * np.pi * nu[..., None] * t / n_fft))
+        return np.einsum("...n,...n->...", xw, np.exp(-1j * nu[..., None] * w))
 
-    g = (np.sqrt(5.0) - 1.0) / 2.0
-    lo, hi = k - 1.0, k + 1.0
-    c, d = hi - g * (hi - lo), lo + g * (hi - lo)
-    fc, fd = np.abs(dtft(c)), np.abs(dtft(d))
+    kf = k.astype(np.float64)
+    a_l, a_p, a_r = (np.abs(dtft(kf + s)) for s in (-1.0, 0.0, 1.0))
+    den = a_l - 2.0 * a_p + a_r
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.where(den < 0, 0.5 * (a_l - a_r) / den, 0.0)
+    nu = kf + np.clip(np.nan_to_num(p), -0.5, 0.5)
     for _ in range(iterations):
-        left = fc > fd  # the maximum lies in [lo, d]
-        hi = np.where(left, d, hi)
-        lo = np.where(left, lo, c)
-        c_new, d_new = hi - g * (hi - lo), lo + g * (hi - lo)
-        # Golden section reuses one interior point; recomputing both keeps it vectorized.
-        c, d = c_new, d_new
-        fc, fd = np.abs(dtft(c)), np.abs(dtft(d))
-    nu = 0.5 * (lo + hi)
+        xe = xw * np.exp(-1j * nu[..., None] * w)
+        x0 = xe.sum(axis=-1)
+        x1 = -1j * (xe @ w)
+        x2 = -(xe @ (w * w))
+        d1 = 2.0 * np.real(np.conj(x0) * x1)
+        d2 = 2.0 * np.real(np.conj(x1) * x1 + np.conj(x0) * x2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = np.where(d2 < 0, -d1 / d2, 0.25 * np.sign(d1))
+        step = np.clip(np.nan_to_num(step), -0.25, 0.25)
+        nu = np.clip(nu + step, kf - 1.0, kf + 1.0)
+        if np.all(np.abs(step) < 1e-13):
+            break
     x_peak = dtft(nu)
     # Phase of a cosine at the first sample: the window's own phase at d = 0 is zero.
     return nu - k, np.abs(x_peak), np.angle(x_peak)
