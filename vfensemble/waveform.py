@@ -180,7 +180,8 @@ def read_waveform(path: str | Path, min_cycles: float = 2.0) -> Waveform:
             what = raw.iloc[i]
             kind = ("not a number" if pd.isna(vals[i]) and not _is_nan_literal(what)
                     else "NaN" if np.isnan(vals[i]) else "infinite")
-            raise _fail(path, f"column {c}, row {i + 1}: {kind} value {what!r}")
+            shown = what if isinstance(what, str) else f"{float(what):g}"
+            raise _fail(path, f"column {c}, row {i + 1}: {kind} value {shown!r}")
         arrays[c] = vals
     t = arrays["time_ms"]
     dt = np.diff(t)
@@ -188,13 +189,13 @@ def read_waveform(path: str | Path, min_cycles: float = 2.0) -> Waveform:
     if nonmono.size:
         i = int(nonmono[0]) + 1
         raise _fail(path, f"column time_ms, row {i + 1}: time not increasing "
-                          f"({t[i - 1]!r} then {t[i]!r})")
+                          f"({t[i - 1]:g} then {t[i]:g})")
     step = float(np.median(dt))
     uneven = np.flatnonzero(np.abs(dt - step) > _DT_RTOL * step)
     if uneven.size:
         i = int(uneven[0]) + 1
-        raise _fail(path, f"column time_ms, row {i + 1}: uneven time step {dt[i - 1]!r} ms "
-                          f"(median {step!r} ms)")
+        raise _fail(path, f"column time_ms, row {i + 1}: uneven time step {dt[i - 1]:g} ms "
+                          f"(median {step:g} ms)")
     meta = _read_sidecar(path)
     fs_time = 1000.0 / step
     fs_hz = float(meta.get("fs_hz", fs_time))
@@ -211,7 +212,7 @@ def read_waveform(path: str | Path, min_cycles: float = 2.0) -> Waveform:
     flat = np.flatnonzero(ptp <= 1e-12 * scale)
     if flat.size:
         c = channels[int(flat[0])]
-        raise _fail(path, f"column {c}, rows 1-{len(t)}: constant signal ({data[0, flat[0]]!r})")
+        raise _fail(path, f"column {c}, rows 1-{len(t)}: constant signal ({float(data[0, flat[0]]):g})")
     _check_cycles(path, data, channels, fs_hz, min_cycles)
     extra = {k: v for k, v in meta.items() if k not in ("fs_hz", "units", "source")}
     return Waveform(time_ms=t, data=data, channels=channels, fs_hz=fs_hz, units=units,
