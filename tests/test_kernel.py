@@ -12,6 +12,7 @@ from vfensemble.params import nominal, preset, subject
 from vfensemble.reference import Reference
 from vfensemble.simulate import initial_state, simulate
 
+
 def five_segments():
     """An n = 5 chain (after Wong et al. 1991): the nominal cover split over five segments."""
     from vfensemble.params import ParameterSet

@@ -212,7 +212,8 @@ def read_waveform(path: str | Path, min_cycles: float = 2.0) -> Waveform:
     flat = np.flatnonzero(ptp <= 1e-12 * scale)
     if flat.size:
         c = channels[int(flat[0])]
-        raise _fail(path, f"column {c}, rows 1-{len(t)}: constant signal ({float(data[0, flat[0]]):g})")
+        value = float(data[0, flat[0]])
+        raise _fail(path, f"column {c}, rows 1-{len(t)}: constant signal ({value:g})")
     _check_cycles(path, data, channels, fs_hz, min_cycles)
     extra = {k: v for k, v in meta.items() if k not in ("fs_hz", "units", "source")}
     return Waveform(time_ms=t, data=data, channels=channels, fs_hz=fs_hz, units=units,
