@@ -76,3 +76,21 @@ def test_stalled_runs_restart_with_a_doubled_population_within_the_budget():
     js = [float(a.rsplit("best J ", 1)[1]) for a in runs]
     assert all(b <= a for a, b in zip(js, js[1:], strict=False))
     assert res.row["objective"] == min(res.objective.archive()[1])
+
+
+def test_wide_space_holds_d_per_layer_and_damping_and_tied_subspace_expands():
+    from vfensemble.tuning.global_search import WIDE_DIMENSIONS, tied
+
+    base = nominal()
+    sp = space(base, WIDE_DIMENSIONS)
+    assert sp.dim == 6 + 6 + 8 + 6 + 6 + 12 + 1 + 2
+    ens = sp.ensemble(np.ones((1, sp.dim)))
+    assert np.allclose(ens["d"][0], base.d + 0.06)
+    assert np.allclose(ens["zeta_closed"][0], 2.5 * base.zeta_closed)
+    sub = tied(sp)
+    assert sub.dim == 15
+    assert np.allclose(sub.ensemble(np.full((1, sub.dim), 0.5)).values[0], base.to_vector())
+    u = np.full((1, sub.dim), 0.5)
+    u[0, sub.names.index("m_R")] = 1.0
+    m = sub.ensemble(u)["m"][0]
+    assert np.allclose(m[1], 2.0 * base.m[1]) and np.allclose(m[0], base.m[0])

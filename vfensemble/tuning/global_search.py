@@ -5,7 +5,9 @@ Search space (`space(base)`), relative to a base set, each coordinate scaled to 
 cover mass m, body-cover stiffness k, chain stiffness κ (anchors included) and collision
 stiffness c per fold and segment (shared by both layers, as in Appendix A) as log-factors in
 [1/2, 2] (c, κ_s in [1/3, 3]); coupling κ_s per fold and segment; a shift of the rest
-positions d per fold and segment (both layers, ±0.02 cm); Ps as a log-factor in [1/2, 2].
+positions d per fold, layer and segment (±0.06 cm); Ps as a log-factor in [1/2, 2]; the
+damping ratios ζ_open in [1/2, 2] and ζ_closed in [0.4, 2.5] (factors shared by all cover
+masses, as in Appendix A).
 The base set sits at the centre (0.5) of every coordinate. Boundaries: mirror reflection.
 
 CMA-ES after Hansen (2016, "The CMA Evolution Strategy: A Tutorial"): weighted recombination
@@ -37,6 +39,13 @@ from .thesis import StageResult
 DIMENSIONS = (("m", "log", 0.5, 2.0), ("k", "log", 0.5, 2.0), ("kappa", "log", 0.5, 2.0),
               ("kappa_s", "log", 1 / 3, 3.0), ("c", "log", 1 / 3, 3.0),
               ("d", "add", -0.02, 0.02), ("Ps", "log", 0.5, 2.0))
+# Option: rest positions per layer and up to 0.06 cm, and the damping ratios (ζ_open,
+# ζ_closed, thesis 4.2-4.4, one factor each) searched too. The Appendix A sets differ from
+# nominal there (P1: d_R_up,3 is 0.053 cm past nominal, ζ_closed 0.7 against 0.4; with
+# nominal ζ the P1 set does not vibrate), so DIMENSIONS cannot hold the set that made a twin.
+WIDE_DIMENSIONS = DIMENSIONS[:5] + (("d_layer", "add", -0.06, 0.06), ("Ps", "log", 0.5, 2.0),
+                                    ("zeta_open", "log", 0.5, 2.0),
+                                    ("zeta_closed", "log", 0.4, 2.5))
 
 
 @dataclass(frozen=True)
@@ -75,13 +84,18 @@ class Space:
         return Ensemble.from_arrays(b.n, b.body, b.aero, base=b, size=n_mem, **fields)
 
 
-def space(base: ParameterSet) -> Space:
-    """Per fold and segment coordinates of DIMENSIONS (both layers share a coordinate)."""
+def space(base: ParameterSet, dims: tuple = DIMENSIONS) -> Space:
+    """Per fold and segment coordinates of `dims` (both layers share a coordinate, except
+    "d_layer": d per fold, layer and segment)."""
     n = base.n
     names, fields, kinds, index, lo, hi = [], [], [], [], [], []
-    for f, kind, a, b in DIMENSIONS:
-        if f == "Ps":
-            entries = [("Ps", ())]
+    for f, kind, a, b in dims:
+        if f in ("Ps", "zeta_open", "zeta_closed"):
+            entries = [(f, ())]
+        elif f == "d_layer":
+            f = "d"
+            entries = [(f"d_{'LR'[fo]}_{lay}_{i + 1}", (fo, li, i)) for fo in range(2)
+                       for li, lay in enumerate(("lo", "up")) for i in range(n)]
         elif f == "kappa_s":
             cols = column_names("kappa_s", n)
             entries = [(cols[fo * n + i], (fo, i)) for fo in range(2) for i in range(n)]
@@ -99,6 +113,51 @@ def space(base: ParameterSet) -> Space:
             lo.append(np.log(a) if kind == "log" else a)
             hi.append(np.log(b) if kind == "log" else b)
     return Space(base, names, fields, kinds, index, np.array(lo), np.array(hi))
+
+
+@dataclass(frozen=True)
+class Tied:
+    """A low-dimensional subspace of `full`: coordinate g sets every full coordinate in
+    `groups[g]` to its value, so the base set is still the centre (0.5)."""
+
+    full: Space
+    groups: list[list[int]]
+    names: list[str]
+
+    @property
+    def dim(self) -> int:
+        return len(self.groups)
+
+    def expand(self, u: np.ndarray) -> np.ndarray:
+        """Full-space points (N, D) for subspace points u (N, G)."""
+        u = np.asarray(u, dtype=np.float64)
+        x = np.full((u.shape[0], self.full.dim), 0.5)
+        for g, idx in enumerate(self.groups):
+            x[:, idx] = u[:, g:g + 1]
+        return x
+
+    def ensemble(self, u: np.ndarray) -> Ensemble:
+        return self.full.ensemble(self.expand(u))
+
+
+def tied(sp: Space) -> Tied:
+    """Per-fold factors: m per fold, k with κ per fold (the Appendix A sets scale κ with k),
+    κ_s, c, Ps, ζ_open, ζ_closed each one factor, d per fold and segment (both layers).
+    15 coordinates for n = 3 instead of 47 (WIDE_DIMENSIONS): CMA-ES converges on the
+    fold-level scalings in far fewer members; the per-segment factors come after."""
+    keys: dict[str, list[int]] = {}
+    for j, name in enumerate(sp.names):
+        parts = name.split("_")
+        if parts[0] in ("m", "k") or (parts[0] == "kappa" and parts[1] in "LR"):
+            key = f"{'m' if parts[0] == 'm' else 'k'}_{parts[1]}"
+        elif parts[0] == "d":
+            key = f"d_{parts[1]}_{parts[-1]}"
+        elif parts[0] == "c" or name.startswith("kappa_s"):
+            key = "c" if parts[0] == "c" else "kappa_s"
+        else:
+            key = name
+        keys.setdefault(key, []).append(j)
+    return Tied(sp, list(keys.values()), list(keys))
 
 
 def reflect(x: np.ndarray) -> np.ndarray:
@@ -120,11 +179,20 @@ class CMAState:
 def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker: Tracker,
                   *, budget: int = 6000, seed: int = 0, popsize: int | None = None,
                   sigma0: float = 0.15, lengths: Lengths = FINE, dt_ms: float | None = None,
-                  stall_generations: int = 40, restarts: int = 4) -> StageResult:
+                  stall_generations: int = 40, restarts: int = 4,
+                  tied_fraction: float = 0.0, sigma_full: float = 0.08,
+                  dims: tuple = DIMENSIONS) -> StageResult:
     """CMA-ES from `base` (the centre of the space) for at most `budget` members, restarted
     (IPOP: population doubled, step size reset) from the best point so far whenever a run
-    stalls or its step size collapses, while budget is left (Auger & Hansen 2005)."""
-    sp = space(base)
+    stalls or its step size collapses, while budget is left (Auger & Hansen 2005).
+
+    Option, staged: the first `tied_fraction` of the budget searches the per-fold subspace
+    (`tied`), the rest all coordinates around its best with step `sigma_full`. Measured on
+    the P1 twin from nominal (WIDE_DIMENSIONS, 6000 members, seed 0): J 3.56 staged against
+    6.8 unstaged (the generating set's own J is 2.6), but Q_lr 1.021 against the true 1.167:
+    J does not pin Q_lr, so this is not the default (with it U1's Q_lr at budget 2200 is
+    1.357 instead of 1.107)."""
+    sp = space(base, dims)
     obj = Objective(target, lengths, tol, tracker, dt_ms)
     m0, t0 = tracker.members, tracker.wall_s
     rng = np.random.default_rng(seed)
@@ -137,6 +205,26 @@ def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker
     if not ev.sustained[0]:
         actions.append("global: the start set does not vibrate; the search begins from it "
                        "with non-vibrating members penalized")
+    sub = tied(sp)
+    tied_budget = int(tied_fraction * budget)
+    if tied_fraction > 0 and sub.dim < d and tied_budget >= lam:
+        lam_t = popsize or max(16, 4 + int(3 * np.log(sub.dim)))
+        # The tied subspace's best so far: the centre (the base set) to begin with.
+        best_t = (best[0], np.full(sub.dim, 0.5), best[2])
+        for run in range(restarts + 1):
+            left = tied_budget - (tracker.members - m0)
+            if left < lam_t:
+                break
+            best_t, reason = _cma_run(obj, sub, best_t, lam_t, sigma0, rng, left,
+                                      stall_generations, label=f"global: tied run {run + 1}")
+            actions.append(f"global tied run {run + 1} ({sub.dim} per-fold coordinates, "
+                           f"population {lam_t}): {reason}; best J {best_t[0]:.4g}")
+            if reason.startswith("member budget"):
+                break
+            lam_t *= 2
+        if best_t[0] < best[0]:
+            best = (best_t[0], sub.expand(best_t[1][None])[0], best_t[2])
+        sigma0 = sigma_full
     for run in range(restarts + 1):
         left = budget - (tracker.members - m0)
         if left < lam:
@@ -156,7 +244,7 @@ def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker
                        bool(reached), actions, obj)
 
 
-def _cma_run(obj: Objective, sp: Space, best: tuple[float, np.ndarray, dict], lam: int,
+def _cma_run(obj: Objective, sp: Space | Tied, best: tuple[float, np.ndarray, dict], lam: int,
              sigma0: float, rng: np.random.Generator, budget: int, stall_generations: int,
              label: str) -> tuple[tuple[float, np.ndarray, dict], str]:
     """One CMA-ES run (Hansen 2016) of population `lam` centred on the best point so far;
