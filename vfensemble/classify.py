@@ -259,13 +259,10 @@ def read_points_csv(path: str | Path, require_label: bool = False):
     and `name`. Returns a DataFrame with a `name` column filled in."""
     import pandas as pd
 
+    from .io import read_csv
+
     path = Path(path)
-    try:
-        df = pd.read_csv(path)
-    except FileNotFoundError:
-        raise ClassifierError(f"{path}: no such file") from None
-    except Exception as exc:  # pandas' parser errors carry the line
-        raise ClassifierError(f"{path}: unreadable CSV ({exc})") from None
+    df = read_csv(path, ClassifierError)
     need = ["Q_lr", "Q_ap"] + (["label"] if require_label else [])
     for col in need:
         if col not in df.columns:

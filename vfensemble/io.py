@@ -68,6 +68,19 @@ def read_toml(path: str | os.PathLike, error: type[Exception]) -> dict[str, Any]
         raise error(f"{path}: invalid TOML ({exc})") from None
 
 
+def read_csv(path: str | os.PathLike, error: type[Exception]):
+    """A CSV as a DataFrame; a missing or unparsable file raises `error` naming the path."""
+    import pandas as pd
+
+    path = Path(path)
+    try:
+        return pd.read_csv(path)
+    except FileNotFoundError:
+        raise error(f"{path}: no such file") from None
+    except Exception as exc:  # pandas' parser errors carry the line
+        raise error(f"{path}: unreadable CSV ({exc})") from None
+
+
 def _json_default(obj: Any) -> Any:
     import numpy as np
 

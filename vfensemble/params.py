@@ -398,15 +398,10 @@ ZETA_BODY = {"nominal": 0.2, "printed": 0.4}
 
 def read_subjects(path: str | Path = SUBJECTS_CSV, errata: bool = True):
     """The Appendix A table as a DataFrame indexed by subject, errata applied by default."""
-    import pandas as pd
+    from .io import read_csv
 
     path = Path(path)
-    try:
-        df = pd.read_csv(path)
-    except FileNotFoundError:
-        raise ParameterError(f"{path}: no such file") from None
-    except Exception as exc:  # pandas' parser errors carry the line
-        raise ParameterError(f"{path}: unreadable CSV ({exc})") from None
+    df = read_csv(path, ParameterError)
     if "subject" not in df.columns:
         raise ParameterError(f"{path}: missing column 'subject'")
     df = df.set_index("subject")
