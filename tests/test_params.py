@@ -225,8 +225,8 @@ def test_mirrored_swaps_folds():
 
 def test_public_api_names_resolve():
     import vfensemble
+    import vfensemble.classify  # noqa: F401  (a loaded submodule must not shadow an export)
+    import vfensemble.sweep  # noqa: F401
 
     for name in vfensemble.__all__:
-        assert getattr(vfensemble, name) is not None, name
-    for name in ("tune", "sweep", "PlaneClassifier"):
         assert callable(getattr(vfensemble, name)), name

@@ -34,11 +34,12 @@ def __getattr__(name: str):
         "error_variables": ("analysis", "error_variables"),
         "extract": ("hsv", "extract"),
         "asymmetry_factors": ("asymmetry", "asymmetry_factors"),
-        "classify": ("classify", "classify"),
+        # Not "classify"/"sweep": those names are the submodules themselves.
+        "classify_params": ("classify", "classify"),
         "default_classifier": ("classify", "default_classifier"),
         "PlaneClassifier": ("classify", "PlaneClassifier"),
         "tune": ("tuning.report", "tune"),
-        "sweep": ("sweep", "run_sweep"),
+        "run_sweep": ("sweep", "run_sweep"),
     }
     if name not in lazy:
         raise AttributeError(f"module 'vfensemble' has no attribute {name!r}")
@@ -51,7 +52,7 @@ def __getattr__(name: str):
 __all__ = [
     "Ensemble", "ParameterError", "ParameterSet", "SimulationResult", "SpecError", "VfError",
     "VideoError", "Waveform", "WaveformError", "analyze", "apply_q", "asymmetry_factors",
-    "classify", "classify_regimes", "default_classifier", "error_variables", "extract",
-    "iter_chunks", "load_toml", "nominal", "preset", "read_waveform", "simulate", "subject",
-    "subject_ids", "to_toml", "write_waveform",
+    "classify_params", "classify_regimes", "default_classifier", "error_variables", "extract",
+    "iter_chunks", "load_toml", "nominal", "preset", "read_waveform", "run_sweep", "simulate",
+    "subject", "subject_ids", "to_toml", "tune", "write_waveform",
 ]
