@@ -110,10 +110,11 @@ def iter_chunks(params: ParameterSet | Sequence[ParameterSet] | Ensemble, *,
                 y0: np.ndarray | None = None, x0_cover_cm: float = X0_COVER_CM,
                 x0_body_cm: float = 0.0, bound_cm: float = 1.0,
                 budget_mb: float = DEFAULT_BUDGET_MB, chunk_members: int | None = None,
-                progress: bool = False) -> Iterator[tuple[slice, SimulationResult]]:
+                progress: bool = True) -> Iterator[tuple[slice, SimulationResult]]:
     """Yield (member slice, result of that chunk): one kernel launch per chunk.
 
     Memory stays bounded by the budget for any N when the caller reduces each chunk.
+    `progress` draws a members/s bar on stderr, only on a terminal and for runs over 1 s.
     """
     from .kernels import StateLayout, aero_names, run_chunk
 
@@ -156,7 +157,7 @@ def simulate(params: ParameterSet | Sequence[ParameterSet] | Ensemble, *,
              y0: np.ndarray | None = None, x0_cover_cm: float = X0_COVER_CM,
              x0_body_cm: float = 0.0, bound_cm: float = 1.0,
              budget_mb: float = DEFAULT_BUDGET_MB, chunk_members: int | None = None,
-             progress: bool = False) -> SimulationResult:
+             progress: bool = True) -> SimulationResult:
     """Integrate every member; returns the whole result in memory.
 
     Members that turn non-finite or leave |x| <= bound_cm are flagged `diverged` with the
