@@ -13,8 +13,8 @@ import numpy as np
 from .backend import init, initialized
 from .body_cover import StateLayout, aero_names, build, constants
 
-__all__ = ["ChunkOutput", "StateLayout", "aero_names", "init", "initialized", "run_chunk",
-           "compile_kernel"]
+__all__ = ["ChunkOutput", "StateLayout", "aero_names", "build", "init", "initialized",
+           "run_chunk"]
 
 
 @dataclass
@@ -24,11 +24,6 @@ class ChunkOutput:
     aero: np.ndarray | None  # (N, samples, 3n + 3) or None
     final_state: np.ndarray  # (N, S)
     diverged_step: np.ndarray  # (N,) int32, -1 if healthy
-
-
-def compile_kernel(n: int, body: str, aero: str):
-    """The compiled integrator for (n, body, aero); compiled on its first launch."""
-    return build(n, body, aero)
 
 
 def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
