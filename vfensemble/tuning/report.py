@@ -26,6 +26,7 @@ from ..params import ParameterSet, factors_on_nominal, layout
 from ..waveform import Waveform
 from .global_search import global_search
 from .objective import FINE, Objective, Tolerances, Tracker, pixel_cm_of
+from .start import data_driven_start
 from .thesis import StageResult, thesis_tune
 
 METHODS = ("thesis", "global", "both")
@@ -85,8 +86,14 @@ def q_factors(ps: ParameterSet) -> dict[str, float]:
 def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
          tol: Tolerances | None = None, budget: int | None = None, seed: int = 0,
          dt_ms: float | None = None,
-         on_improve: Callable[[ParameterSet, dict, str], None] | None = None) -> TuneResult:
-    """Tune `start` to `target` (cm) by `method` (thesis, global or both)."""
+         on_improve: Callable[[ParameterSet, dict, str], None] | None = None,
+         data_start: bool = False) -> TuneResult:
+    """Tune `start` to `target` (cm) by `method` (thesis, global or both).
+
+    Option `data_start`: first move `start` to the data-driven start (`start.py`: rest
+    positions, per-fold and common scalings, ζ_closed and Ps estimated from the waveform),
+    and run the stages from there. Not the default: on the P1 twin it fits better than the
+    generating set (J 2.56 against 2.58) at Q_lr 1.025 against the true 1.167."""
     if method not in METHODS:
         raise SpecError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
     if budget is not None and budget < 1:
@@ -110,9 +117,16 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     tracker = Tracker(budget=budget, on_improve=improved)
     stages: list[StageResult] = []
     best = start
+    if data_start:
+        stages.append(data_driven_start(target, start, tracker, tol, dt_ms=dt_ms))
+        best = start = stages[-1].best
     if method in ("thesis", "both"):
         stages += thesis_tune(target, start, tol, tracker, dt_ms)
         best = stages[-1].best if stages else start
+        if data_start and stages[0].row.get("objective", np.inf) < _final_j(stages):
+            # The thesis stages moved away from a better data-driven start: keep the start.
+            best = stages[0].best
+            stages[-1].actions.append("fine: worse than the data-driven start; kept the start")
     reached = bool(stages) and stages[-1].reached
     run_global = method == "global" or (method == "both" and not reached)
     if method == "thesis" and stages and not reached:
@@ -151,7 +165,10 @@ def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], trac
     final = ev.row(0)
     final["n_fft"] = obj.lengths.n_fft
     final["reached_tolerances"] = bool(ev.within(tol)[0])
-    last = stages[-1] if stages else None
+    # The spread around the set reported: the stage that produced it (an earlier stage
+    # when a later one was worse and its set was kept), else the last stage.
+    last = next((s for s in reversed(stages) if s.best is best),
+                stages[-1] if stages else None)
     noise_j = obj.noise_floor(pixel_cm_of(target))
     unc = ({"members": 0} if last is None or last.objective is None else
            uncertainty(*last.objective.archive(), best.n, best.body, best.aero,

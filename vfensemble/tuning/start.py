@@ -1,0 +1,157 @@
+"""A data-driven start for the tuning: rest positions, per-fold scalings, damping and
+pressure estimated from the waveform itself, so that the search begins in the right basin.
+
+What the camera sees (MODEL.md section 2): per fold and segment the visible edge
+e^α_i = min_β (x^α_βi + d^α_βi), y^R_i = +e^R_i, y^L_i = −e^L_i (the contact position while
+closed). The rest positions d shift the time-mean of each edge one for one while the
+section is open, so per channel the model's mean edge is matched to the experiment's by
+shifting d^α_i of both layers. The fine stage's two scalings (MODEL.md section 4) give the
+rest: multiplying all m by ρ and dividing all k, κ by ρ scales f0 by 1/ρ; multiplying fold
+α's m, k, κ by σ^α keeps its natural frequency and scales its amplitude (force over
+stiffness) by about 1/σ^α. These three updates are a fixed-point iteration run for a small
+grid of damping ratios ζ_closed and subglottal pressures Ps (with nominal ζ some Appendix A
+sets, P1 among them, do not vibrate), all candidates in one ensemble launch per iteration;
+the candidate with the smallest objective J is the start.
+
+Nothing here reads a twin's generating parameters: only the waveform.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..ensemble import Ensemble
+from ..params import ParameterSet
+from ..simulate import simulate
+from ..waveform import Waveform
+from .objective import FINE, Lengths, Objective, Tolerances, Tracker, adapt
+from .thesis import StageResult
+
+# Candidate grid: factors on the base's ζ_closed and on its Ps (Appendix A: ζ_closed 0.4 to
+# 0.9 against nominal 0.4, Ps 0.008 to 0.016 cm H2O·…: factors 1 to 2.2 and 1 to 2).
+ZETA_CLOSED_FACTORS = (1.0, 1.5, 2.0)
+PS_FACTORS = (1.0, 1.3, 1.7)
+ITERATIONS = 8
+GAIN_D = 0.8  # damped updates: the three corrections interact through the collisions
+GAIN_SIGMA = 0.6
+GAIN_RHO = 0.8
+MAX_STEP_D_CM = 0.01
+
+
+@dataclass(frozen=True)
+class EdgeStats:
+    """Per channel (C = 2n, left channels first): time-mean of the visible edge distance
+    e (cm, positive away from the axis on both folds), its robust peak-to-peak (cm), and
+    the fundamental frequency of the summed spectrum (Hz)."""
+
+    mean_edge_cm: np.ndarray  # (N, C)
+    open_edge_cm: np.ndarray  # (N, C): 90th percentile of e, the opening extreme
+    ptp_cm: np.ndarray  # (N, C)
+    f0_hz: np.ndarray  # (N,)
+
+
+def edge_stats(y: np.ndarray, fs_hz: float, n_pad: int = 8192) -> EdgeStats:
+    """Statistics of signals y (N, L, 2n) in the camera's signed coordinate (right fold
+    positive, MODEL.md section 2)."""
+    y = np.asarray(y, dtype=np.float64)
+    nseg = y.shape[-1] // 2
+    sign = np.concatenate([-np.ones(nseg), np.ones(nseg)])
+    e = y * sign
+    mean_edge = e.mean(axis=1)
+    ptp = np.percentile(e, 98, axis=1) - np.percentile(e, 2, axis=1)
+    spec = np.abs(np.fft.rfft(e - mean_edge[:, None], n=n_pad, axis=1)).sum(axis=2)
+    freqs = np.fft.rfftfreq(n_pad, 1.0 / fs_hz)
+    spec[:, freqs < 50.0] = 0.0  # drift and onset, not the voice
+    f0 = freqs[np.argmax(spec, axis=1)]
+    return EdgeStats(mean_edge, np.percentile(e, 90, axis=1), ptp, f0)
+
+
+def _members(base: ParameterSet, d_cm: np.ndarray, log_sigma: np.ndarray,
+             log_rho: np.ndarray, zc: np.ndarray, ps: np.ndarray) -> Ensemble:
+    """Candidates (K) from the base: rest positions d (K, 2, 2, n), per-fold log σ (K, 2),
+    log ρ (K,), ζ_closed factor (K,), Ps factor (K,)."""
+    k_n = d_cm.shape[0]
+    sig = np.exp(log_sigma)[:, :, None, None]  # (K, 2, 1, 1) over layer and segment
+    rho = np.exp(log_rho)[:, None, None, None]
+    m = base.m[None] * sig * rho
+    k = base.k[None] * sig / rho
+    kappa = base.kappa[None] * sig / rho
+    fields = {"m": m, "k": k, "kappa": kappa, "d": d_cm,
+              "zeta_closed": base.zeta_closed[None] * zc[:, None, None, None],
+              "Ps": np.full(k_n, float(base.Ps)) * ps}
+    return Ensemble.from_arrays(base.n, base.body, base.aero, base=base, size=k_n, **fields)
+
+
+def data_driven_start(target: Waveform, base: ParameterSet, tracker: Tracker,
+                      tol: Tolerances | None = None, *, lengths: Lengths = FINE,
+                      dt_ms: float | None = None, iterations: int = ITERATIONS,
+                      zeta_closed_factors: tuple = ZETA_CLOSED_FACTORS,
+                      ps_factors: tuple = PS_FACTORS) -> StageResult:
+    """Fixed-point estimate of d (per fold and segment, both layers shifted together),
+    per-fold σ and the common ρ for every (ζ_closed, Ps) candidate; returns the candidate
+    with the smallest J over all iterations (objective.Objective on `lengths`) as the
+    stage "start". Members count against `tracker`."""
+    tol = tol or Tolerances()
+    lg = adapt(lengths, target)
+    fs = float(target.fs_hz)
+    n_exp = int(round(lg.exp_ms * fs / 1000.0))
+    skip = int(round(lg.transient_ms * fs / 1000.0))
+    exp = edge_stats(np.asarray(target.data, dtype=np.float64)[None, :n_exp], fs)
+    nseg = base.n
+    grid = [(z, p) for z in zeta_closed_factors for p in ps_factors]
+    k_n = len(grid)
+    zc = np.array([g[0] for g in grid])
+    psf = np.array([g[1] for g in grid])
+    d = np.repeat(np.asarray(base.d, dtype=np.float64)[None], k_n, axis=0)
+    log_sigma = np.zeros((k_n, 2))
+    log_rho = np.zeros(k_n)
+    obj = Objective(target, lengths, tol, tracker, dt_ms)
+    m0, t0 = tracker.members, tracker.wall_s
+    best_j, best_info, best_row, done = np.inf, "", {}, 0
+    for it in range(iterations + 1):
+        if tracker.remaining < k_n:
+            break
+        ens = _members(base, d, log_sigma, log_rho, zc, psf)
+        ev = obj(ens, f"start: data-driven iteration {it}", keep_aligned=False)
+        done += 1
+        i = ev.best()
+        if ev.objective[i] < best_j:
+            z, p = grid[i]
+            best_j, best_row = float(ev.objective[i]), ev.row(i)
+            best_info = (f"iteration {it}: ζ_closed ×{z:g}, Ps ×{p:g}, σ_L "
+                         f"{np.exp(log_sigma[i, 0]):.3f}, σ_R {np.exp(log_sigma[i, 1]):.3f}, "
+                         f"ρ {np.exp(log_rho[i]):.3f}; J {best_j:.4g}")
+        if it == iterations:
+            break
+        # The objective simulated these members already; the edges again, to read them.
+        res = simulate(ens, duration_ms=lg.sim_ms, dt_ms=dt_ms, fs_hz=fs)
+        mod = edge_stats(res.edges[:, skip:skip + n_exp], fs)
+        alive = (~res.diverged) & (mod.ptp_cm.max(axis=1) > 0.1 * exp.ptp_cm.max())
+        # Rest positions: the mean edge moves one for one with d while open. Once a section
+        # is mostly closed it is the contact position and the update can run away: steps
+        # are capped, and the best J over all iterations is kept.
+        shift = np.clip(GAIN_D * (exp.mean_edge_cm - mod.mean_edge_cm), -MAX_STEP_D_CM,
+                        MAX_STEP_D_CM)  # (K, C)
+        for fo in range(2):
+            d[:, fo, :, :] += shift[:, None, fo * nseg:(fo + 1) * nseg] * alive[:, None, None]
+        # Per-fold amplitude: σ^α ∝ model/experiment peak-to-peak.
+        for fo in range(2):
+            sl = slice(fo * nseg, (fo + 1) * nseg)
+            ratio = (np.log(np.maximum(mod.ptp_cm[:, sl], 1e-6)).mean(axis=1)
+                     - np.log(exp.ptp_cm[:, sl]).mean(axis=1))
+            log_sigma[:, fo] += GAIN_SIGMA * ratio * alive
+        # Common frequency: f0 ∝ 1/ρ.
+        log_rho += GAIN_RHO * np.log(mod.f0_hz / exp.f0_hz[0]) * alive
+        log_sigma = np.clip(log_sigma, np.log(0.3), np.log(3.0))
+        log_rho = np.clip(log_rho, np.log(0.3), np.log(3.0))
+    best = obj.best_set if obj.best_set is not None else base
+    actions = [f"start: data-driven ({done} objective calls over {k_n} (ζ_closed, Ps) "
+               f"candidates); best at {best_info}"]
+    reached = bool(best_row.get("sustained")) and (
+        abs(best_row["f_err_hz"]) <= tol.f_hz and best_row["h_err_max_cm"] <= tol.h_cm
+        and best_row["A_err_max_cm"] <= tol.a_cm)
+    return StageResult("start", best.replace(name=f"{base.name or 'set'} (data-driven start)"),
+                       best_row, tracker.members - m0, tracker.wall_s - t0, reached, actions,
+                       obj)
