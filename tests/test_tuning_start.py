@@ -9,7 +9,14 @@ import pytest
 
 from vfensemble.ensemble import Ensemble
 from vfensemble.params import nominal, subject
-from vfensemble.tuning.objective import FINE, Objective, Tolerances, Tracker, pixel_cm_of
+from vfensemble.tuning.objective import (
+    FINE,
+    SETTLED,
+    Objective,
+    Tolerances,
+    Tracker,
+    pixel_cm_of,
+)
 from vfensemble.tuning.report import tune
 from vfensemble.tuning.start import data_driven_start, edge_stats
 from vfensemble.tuning.twins import SYNTHETIC_DIR
@@ -30,7 +37,7 @@ def test_edge_stats_of_known_sinusoids():
 @pytest.fixture(scope="module")
 def p1_start():
     wf = read_waveform(SYNTHETIC_DIR / "P1.csv")
-    return wf, data_driven_start(wf, nominal(), Tracker())
+    return wf, data_driven_start(wf, nominal(), Tracker(), lengths=SETTLED)
 
 
 def test_p1_rest_positions_from_the_waveform_are_near_the_generating_set(p1_start):
@@ -43,15 +50,21 @@ def test_p1_rest_positions_from_the_waveform_are_near_the_generating_set(p1_star
     assert err < 0.02 and err < 0.5 * nominal_err
 
 
-def test_p1_start_fits_as_well_as_the_generating_set(p1_start):
-    """J at the start is within the 1-pixel noise floor of the generating set's J, and the
-    thesis tolerances are met (measured: J 2.56 against 2.58, at Q_lr 1.025 against the
-    true 1.167: the waveform does not pin P1's Q_lr)."""
+def test_p1_start_meets_the_tolerances_and_settled_j_tells_it_from_the_truth(p1_start):
+    """The start meets the thesis tolerances. With 20 ms of onset dropped (FINE) the
+    generating set's J is no better than the start's (measured 2.59 against 2.56, at Q_lr
+    1.167 against 1.025): P1 is still settling there. With 60 ms dropped (SETTLED) it is
+    within the 1-pixel noise floor (measured 0.62, floor 0.49) and far below the start."""
     wf, st = p1_start
     assert st.reached and st.row["sustained"]
-    obj = Objective(wf, FINE, Tolerances(), Tracker())
-    j_true = float(obj(Ensemble.from_sets([subject("P1")])).objective[0])
-    assert st.row["objective"] <= j_true + obj.noise_floor(pixel_cm_of(wf))
+    truth = Ensemble.from_sets([subject("P1")])
+    fine = Objective(wf, FINE, Tolerances(), Tracker())
+    settled = Objective(wf, SETTLED, Tolerances(), Tracker())
+    floor = settled.noise_floor(pixel_cm_of(wf))
+    j_fine = float(fine(truth).objective[0])
+    j_settled = float(settled(truth).objective[0])
+    assert j_settled <= 1.5 * floor < j_fine
+    assert j_settled + floor < st.row["objective"]
 
 
 def test_tune_with_data_start_runs_the_start_then_the_search_within_budget():
@@ -59,5 +72,25 @@ def test_tune_with_data_start_runs_the_start_then_the_search_within_budget():
     res = tune(wf, nominal(), method="global", budget=81 + 48, seed=3, data_start=True)
     rep = res.report
     assert [s["name"] for s in rep["stages"]] == ["start", "global"]
+    assert rep["final"]["n_fft"] == SETTLED.n_fft and res.final_objective.lengths == SETTLED
     assert rep["members_evaluated"] <= 81 + 48
     assert rep["stages"][1]["objective"] <= rep["stages"][0]["objective"]
+
+
+def test_cli_data_start_writes_the_start_stage_and_refuses_method_thesis(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from vfensemble.cli import app
+
+    h1 = str(SYNTHETIC_DIR / "H1.csv")
+    res = CliRunner().invoke(app, ["tune", h1, "--method", "global", "--data-start",
+                                   "--budget", "129", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert [s["name"] for s in rep["stages"]] == ["start", "global"]
+    assert rep["members_evaluated"] == sum(s["members"] for s in rep["stages"]) <= 129
+    bad = CliRunner().invoke(app, ["tune", h1, "--method", "thesis", "--data-start",
+                                   "--out", str(tmp_path / "x")])
+    assert bad.exit_code != 0 and "--data-start" in bad.output

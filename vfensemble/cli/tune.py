@@ -68,6 +68,10 @@ def tune(
     method: Method = typer.Option(Method.both, "--method", help="thesis, global, or both "
                                   "(thesis, then global where the tolerances are not met)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the global search."),
+    data_start: bool = typer.Option(False, "--data-start", help="Start from rest positions, "
+                                    "scalings, zeta_closed and Ps estimated from the waveform, "
+                                    "then the global search (d per layer, zeta) on the "
+                                    "settled window (60 ms onset dropped)."),
     budget: int = typer.Option(None, "--budget", help="Most members to evaluate "
                                "(default: unlimited for thesis, 6000 for global)."),
     tol_f: float = typer.Option(1.0, "--tol-f", help="eps_f (Hz)."),
@@ -93,7 +97,7 @@ def tune(
         from ..kernels import init
 
         init("cpu", None)
-        run(target, ps, method.value, tol, budget, seed, dt, out)
+        run(target, ps, method.value, tol, budget, seed, dt, out, data_start=data_start)
 
 
 def write_params(out: Path, ps, info: dict | None = None) -> Path:
@@ -106,7 +110,8 @@ def write_params(out: Path, ps, info: dict | None = None) -> Path:
     return write_text_atomic(out / "params.toml", to_toml(ps, info=meta))
 
 
-def run(target, ps, method: str, tol, budget, seed: int, dt, out: Path) -> None:
+def run(target, ps, method: str, tol, budget, seed: int, dt, out: Path,
+        data_start: bool = False) -> None:
     from ..io import write_json_atomic, write_text_atomic
     from ..recording.tuning import write_tuning
     from ..tuning.report import report_markdown
@@ -120,7 +125,7 @@ def run(target, ps, method: str, tol, budget, seed: int, dt, out: Path) -> None:
                                                         "objective": row["objective"]})
 
     res = tune_fn(target, ps, method=method, tol=tol, budget=budget, seed=seed, dt_ms=dt,
-                  on_improve=improved)
+                  on_improve=improved, data_start=data_start)
     best = res.best.replace(name="tuned")
     write_params(out, best, {"stage": "final", "objective": res.report["final"]["objective"]})
     write_json_atomic(out / "report.json", res.report)

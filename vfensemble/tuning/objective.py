@@ -80,6 +80,11 @@ class Lengths:
 
 COARSE = Lengths("coarse", 90.0, 64.0, 128, 20.0)
 FINE = Lengths("fine", 280.0, 256.0, 512, 20.0)
+# Option: the fine lengths with a 60 ms onset dropped instead of 20 (the same 4 ms margin
+# for the delay). Some Appendix A sets settle slowly: on the P1 twin the generating set's own
+# J is 2.59 with 20 ms dropped (its model window is still in the onset) and 0.62 with 60 ms
+# (the 1-pixel noise floor is 0.49), so only then does J tell P1's basin from others.
+SETTLED = Lengths("fine, settled", 320.0, 256.0, 512, 60.0)
 SHORT_TRANSIENT_MS = 40.0  # short clips: the model must be past its onset
 
 

@@ -24,12 +24,15 @@ from ..ensemble import Ensemble
 from ..errors import SpecError
 from ..params import ParameterSet, factors_on_nominal, layout
 from ..waveform import Waveform
-from .global_search import global_search
-from .objective import FINE, Objective, Tolerances, Tracker, pixel_cm_of
+from .global_search import WIDE_DIMENSIONS, global_search
+from .objective import FINE, SETTLED, Lengths, Objective, Tolerances, Tracker, pixel_cm_of
 from .start import data_driven_start
 from .thesis import StageResult, thesis_tune
 
 METHODS = ("thesis", "global", "both")
+# Global step (in the [0, 1] coordinates) around a data-driven start: the start's basin is
+# narrow; at the default 0.15 no member of 6000 improved on it (P1 twin).
+DATA_START_SIGMA = 0.04
 NEAR_FRACTION = 0.05
 
 
@@ -92,8 +95,14 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
 
     Option `data_start`: first move `start` to the data-driven start (`start.py`: rest
     positions, per-fold and common scalings, ζ_closed and Ps estimated from the waveform),
-    and run the stages from there. Not the default: on the P1 twin it fits better than the
-    generating set (J 2.56 against 2.58) at Q_lr 1.025 against the true 1.167."""
+    and the global search from there (method global or both; the thesis stages, whose
+    σ and ρ steps the start already takes, are not run); the start, the global search and
+    the final report then use `objective.SETTLED` (60 ms onset dropped), and the global
+    search searches
+    WIDE_DIMENSIONS (d per layer, ζ) with a step of DATA_START_SIGMA around the start.
+    Measured on the P1 twin (6000 members, about 55 s on 2 cores): Q_lr 1.171 against the
+    true 1.167 (from nominal with FINE: 1.02-1.45). Not the default (the stage list changes:
+    "start" comes first)."""
     if method not in METHODS:
         raise SpecError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
     if budget is not None and budget < 1:
@@ -101,6 +110,9 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     if target.data.shape[1] != 2 * start.n:
         raise SpecError(f"{target.source}: {target.data.shape[1]} channels, but the model has "
                         f"{start.n} segments per fold ({2 * start.n} channels)")
+    if data_start and method == "thesis":
+        raise SpecError("--data-start: runs the data-driven start and the global search; "
+                        "use --method global or both")
     if target.units != "cm":
         raise SpecError(f"{target.source}: units {target.units!r}; tune needs cm "
                         "(convert pixels with a stated scale first)")
@@ -117,18 +129,17 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     tracker = Tracker(budget=budget, on_improve=improved)
     stages: list[StageResult] = []
     best = start
+    lengths: Lengths = SETTLED if data_start else FINE
+    g_opts = {"dims": WIDE_DIMENSIONS, "sigma0": DATA_START_SIGMA} if data_start else {}
     if data_start:
-        stages.append(data_driven_start(target, start, tracker, tol, dt_ms=dt_ms))
+        stages.append(data_driven_start(target, start, tracker, tol, lengths=lengths,
+                                        dt_ms=dt_ms))
         best = start = stages[-1].best
-    if method in ("thesis", "both"):
+    if method in ("thesis", "both") and not data_start:
         stages += thesis_tune(target, start, tol, tracker, dt_ms)
         best = stages[-1].best if stages else start
-        if data_start and stages[0].row.get("objective", np.inf) < _final_j(stages):
-            # The thesis stages moved away from a better data-driven start: keep the start.
-            best = stages[0].best
-            stages[-1].actions.append("fine: worse than the data-driven start; kept the start")
     reached = bool(stages) and stages[-1].reached
-    run_global = method == "global" or (method == "both" and not reached)
+    run_global = method == "global" or (method == "both" and (data_start or not reached))
     if method == "thesis" and stages and not reached:
         stages[-1].actions.append("method thesis: global search not run (use --method both "
                                   "to hand over automatically)")
@@ -136,7 +147,7 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
         left = int(tracker.remaining) if budget is not None else 6000
         if left >= 16:
             stages.append(global_search(target, best, tol, tracker, budget=left, seed=seed,
-                                        dt_ms=dt_ms))
+                                        dt_ms=dt_ms, lengths=lengths, **g_opts))
             if stages[-1].row["objective"] <= _final_j(stages[:-1]):
                 best = stages[-1].best
             else:
@@ -145,7 +156,7 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
         else:
             stages.append(StageResult("global", best, stages[-1].row if stages else {}, 0, 0.0,
                                       False, ["global: budget exhausted before the search"]))
-    out = finish(target, best, stages, tracker, tol, dt_ms, method)
+    out = finish(target, best, stages, tracker, tol, dt_ms, method, lengths)
     out.trajectory = trajectory
     return out
 
@@ -156,9 +167,11 @@ def _final_j(stages: list[StageResult]) -> float:
 
 
 def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], tracker: Tracker,
-           tol: Tolerances, dt_ms: float | None, method: str) -> TuneResult:
-    """The final evaluation on fine lengths, the thesis' numbers, uncertainty and Q."""
-    obj = Objective(target, FINE, tol, Tracker(), dt_ms)
+           tol: Tolerances, dt_ms: float | None, method: str,
+           lengths: Lengths = FINE) -> TuneResult:
+    """The final evaluation on fine lengths (or `lengths`), the thesis' numbers,
+    uncertainty and Q."""
+    obj = Objective(target, lengths, tol, Tracker(), dt_ms)
     ev = obj(Ensemble.from_sets([best]), "final", keep_aligned=True)
     # One computation: the numbers printed and `reached_tolerances` come from this same row,
     # which is the objective's own row for this member (issue 5 problems 1 and 2).
