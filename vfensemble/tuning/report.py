@@ -100,9 +100,9 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     the final report then use `objective.SETTLED` (60 ms onset dropped), and the global
     search searches
     WIDE_DIMENSIONS (d per layer, ζ) with a step of DATA_START_SIGMA around the start.
-    Measured on the P1 twin (6000 members, about 55 s on 2 cores): Q_lr 1.171 against the
-    true 1.167 (from nominal with FINE: 1.02-1.45). Not the default (the stage list changes:
-    "start" comes first)."""
+    Measured on the P1 twin (6000 members, about 55 s on 2 cores): Q_lr 1.171, 1.113 and
+    1.381 for seeds 0, 1, 2 against the true 1.167 (from nominal with FINE: 1.02-1.45); on
+    U1 and H1 it ends further from the truth than the default path. Not the default."""
     if method not in METHODS:
         raise SpecError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
     if budget is not None and budget < 1:
