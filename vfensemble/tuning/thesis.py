@@ -104,6 +104,18 @@ def _rms(x: np.ndarray) -> np.ndarray:
         return np.sqrt(np.nanmean(np.where(np.isfinite(x), x, 0.0) ** 2, axis=1))
 
 
+def vibrating_start(obj: Objective, cur: ParameterSet, ev: Evaluation, actions: list[str],
+                    stage: str) -> tuple[ParameterSet, Evaluation]:
+    """A stage's start set and its evaluation: `cur` itself when it vibrates, else the
+    set `find_vibration` finds (re-evaluated); `cur` unchanged when none is found."""
+    if ev.sustained[0]:
+        return cur, ev
+    found = find_vibration(obj, cur, actions, stage)
+    if found is None:
+        return cur, ev
+    return found, obj(Ensemble.from_sets([found]), f"{stage}: start")
+
+
 def find_vibration(obj: Objective, cur: ParameterSet, actions: list[str], stage: str
                    ) -> ParameterSet | None:
     """A start set that does not vibrate: scan Ps × (k, κ) widely; None if none vibrates."""
@@ -124,15 +136,11 @@ def coarse_stage(target: Waveform, start: ParameterSet, tol: Tolerances, tracker
     obj = Objective(target, COARSE, tol, tracker, dt_ms)
     m0, t0 = tracker.members, tracker.wall_s
     actions: list[str] = []
-    ev = obj(Ensemble.from_sets([start]), "coarse: start")
-    cur = start
+    cur, ev = vibrating_start(obj, start, obj(Ensemble.from_sets([start]), "coarse: start"),
+                              actions, "coarse")
     if not ev.sustained[0]:
-        found = find_vibration(obj, cur, actions, "coarse")
-        if found is None:
-            return StageResult("coarse", cur, ev.row(0), tracker.members - m0,
-                               tracker.wall_s - t0, False, actions, obj)
-        cur = found
-        ev = obj(Ensemble.from_sets([cur]), "coarse: start")
+        return StageResult("coarse", cur, ev.row(0), tracker.members - m0,
+                           tracker.wall_s - t0, False, actions, obj)
     row = ev.row(0)
     spans = {1: 0.15, 2: 0.15, 3: 1.0, 4: 0.15}
     f_move = 2.0 * tol.f_hz
@@ -221,13 +229,10 @@ def fine_stage(target: Waveform, start: ParameterSet, tol: Tolerances, tracker: 
                        "the coarse stage's start set")
         cur = fallback
         ev = obj(Ensemble.from_sets([cur]), "fine: start")
+    cur, ev = vibrating_start(obj, cur, ev, actions, "fine")
     if not ev.sustained[0]:
-        found = find_vibration(obj, cur, actions, "fine")
-        if found is None:
-            return StageResult("fine", cur, ev.row(0), tracker.members - m0,
-                               tracker.wall_s - t0, False, actions, obj)
-        cur = found
-        ev = obj(Ensemble.from_sets([cur]), "fine: start")
+        return StageResult("fine", cur, ev.row(0), tracker.members - m0,
+                           tracker.wall_s - t0, False, actions, obj)
     row = ev.row(0)
 
     def minimax(e: Evaluation) -> np.ndarray:
