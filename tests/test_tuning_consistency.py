@@ -11,7 +11,7 @@ from vfensemble.analysis import error_variables
 from vfensemble.ensemble import Ensemble
 from vfensemble.params import nominal, subject
 from vfensemble.simulate import simulate
-from vfensemble.tuning.objective import FINE, Objective, Tolerances, Tracker
+from vfensemble.tuning.objective import FINE, PEAK_FRACTION, Objective, Tolerances, Tracker
 from vfensemble.tuning.report import tune
 from vfensemble.tuning.twins import SYNTHETIC_DIR
 from vfensemble.waveform import read_waveform
@@ -74,7 +74,8 @@ def test_h1_final_numbers_are_the_thesis_error_variables_and_decide_the_toleranc
     # analysis.error_variables (MODEL.md section 4, 512-point FFT) on that member alone.
     obj = res.final_objective
     sim = simulate([res.best], duration_ms=obj.lengths.sim_ms, fs_hz=obj.fs)
-    tv = error_variables(obj.exp, sim.edges[0, obj.skip:], obj.fs, n_fft=512)
+    tv = error_variables(obj.exp, sim.edges[0, obj.skip:], obj.fs, n_fft=512,
+                         peak_fraction=PEAK_FRACTION)
     assert final["f_err_hz"] == pytest.approx(float(tv["f_tilde_hz"]), abs=1e-9)
     assert np.allclose(final["h_err_cm"], tv["h_tilde"], atol=1e-12)
     assert np.allclose(final["A_err_cm"], tv["a_tilde"], atol=1e-12)

@@ -50,13 +50,14 @@ def peak_to_peak_h(data: np.ndarray, fs_hz: float, f0_hz: float) -> np.ndarray:
 def error_variables(exp: Waveform | np.ndarray, model: Waveform | np.ndarray,
                     fs_hz: float | None = None, *, n_fft: int | None = None,
                     window: str = "rect", fmin_hz: float = 50.0, max_lag: int | None = None,
-                    aligned: bool = True) -> dict[str, Any]:
+                    aligned: bool = True, peak_fraction: float = 0.2) -> dict[str, Any]:
     """f̃ (Hz), h̃ and Ã per channel (the waveform's units) of MODEL.md section 4.
 
     `exp` is (samples, channels) or a Waveform; `model` (samples, channels), (members,
     samples, channels) or a Waveform, at the same sampling rate. With `aligned` the model is
     shifted onto the experiment first (one delay for all channels) and both are compared on
-    their common samples; `n_fft` (128 or 512 in the thesis) crops or zero-pads that window.
+    their common samples; `n_fft` (128 or 512 in the thesis) crops or zero-pads that window;
+    `peak_fraction` as in `align` (0: the largest correlation, not the first peak).
     Returns arrays with the model's leading shape: `f_tilde_hz` (...), `h_tilde` (..., C),
     `a_tilde` (..., C), `delay_ms` (...), and the features of both sides
     (`exp_f0_hz`, `exp_a0`, `exp_h`, `model_f0_hz`, `model_a0`, `model_h`).
@@ -71,7 +72,7 @@ def error_variables(exp: Waveform | np.ndarray, model: Waveform | np.ndarray,
     if xm.shape[-1] != xe.shape[-1]:
         raise ValueError(f"channel counts differ: exp {xe.shape[-1]}, model {xm.shape[-1]}")
     if aligned:
-        al = align(xe, xm, fs, max_lag=max_lag)
+        al = align(xe, xm, fs, max_lag=max_lag, peak_fraction=peak_fraction)
         e_w, m_w, delay_ms = al.exp, al.model, al.delay_ms
     else:
         n = min(xe.shape[0], xm.shape[-2])

@@ -72,6 +72,9 @@ def tune(
                                     "scalings, zeta_closed and Ps estimated from the waveform, "
                                     "then the global search (d per layer, zeta) on the "
                                     "settled window (60 ms onset dropped)."),
+    starts: int = typer.Option(1, "--starts", help="Independent global searches (seeds "
+                               "SEED, SEED+1, ...; the budget split between them); the "
+                               "lowest objective wins."),
     budget: int = typer.Option(None, "--budget", help="Most members to evaluate "
                                "(default: unlimited for thesis, 6000 for global)."),
     tol_f: float = typer.Option(1.0, "--tol-f", help="eps_f (Hz)."),
@@ -89,6 +92,8 @@ def tune(
 
         if budget is not None and budget < 1:
             raise SpecError(f"--budget: must be a positive number of members, got {budget}")
+        if starts < 1:
+            raise SpecError(f"--starts: must be a positive number of searches, got {starts}")
         if px_cm is not None and not px_cm > 0:
             raise SpecError(f"--px-cm: must be > 0, got {px_cm}")
         tol = Tolerances(tol_f, tol_h, tol_a)
@@ -97,7 +102,8 @@ def tune(
         from ..kernels import init
 
         init("cpu", None)
-        run(target, ps, method.value, tol, budget, seed, dt, out, data_start=data_start)
+        run(target, ps, method.value, tol, budget, seed, dt, out, data_start=data_start,
+            starts=starts)
 
 
 def write_params(out: Path, ps, info: dict | None = None) -> Path:
@@ -111,7 +117,7 @@ def write_params(out: Path, ps, info: dict | None = None) -> Path:
 
 
 def run(target, ps, method: str, tol, budget, seed: int, dt, out: Path,
-        data_start: bool = False) -> None:
+        data_start: bool = False, starts: int = 1) -> None:
     from ..io import write_json_atomic, write_text_atomic
     from ..recording.tuning import write_tuning
     from ..tuning.report import report_markdown
@@ -125,7 +131,7 @@ def run(target, ps, method: str, tol, budget, seed: int, dt, out: Path,
                                                         "objective": row["objective"]})
 
     res = tune_fn(target, ps, method=method, tol=tol, budget=budget, seed=seed, dt_ms=dt,
-                  on_improve=improved, data_start=data_start)
+                  on_improve=improved, data_start=data_start, starts=starts)
     best = res.best.replace(name="tuned")
     write_params(out, best, {"stage": "final", "objective": res.report["final"]["objective"]})
     write_json_atomic(out / "report.json", res.report)

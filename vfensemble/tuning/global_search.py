@@ -19,6 +19,13 @@ Every draw comes from one seeded numpy Generator, and the kernel is deterministi
 is repeatable for a given seed. Objective: `objective.Objective` (thesis error variables,
 aligned time-domain and spectral errors, non-vibrating members penalized).
 
+Polish: the last `polish_fraction` of the budget (at least) goes to a Levenberg-Marquardt
+descent from the best point (`local.polish`): J is a sum of squares, and near a minimum a
+Gauss-Newton step gets in a few launches what CMA-ES needs hundreds of generations for.
+Measured on the P1 twin (settled window, data-driven start, 6000 members): J 2.27 / 2.57 /
+1.32 after CMA-ES for seeds 0 / 1 / 2, 1.10 / 1.74 / 0.81 after the polish (324-864
+members, a few seconds each).
+
 Uncertainty: the near-optimal members (J within 5 % of the best) of every generation give
 the spread of each parameter and of (Q_lr, Q_ap) (`report.uncertainty`).
 """
@@ -32,8 +39,11 @@ import numpy as np
 from ..ensemble import Ensemble
 from ..params import ParameterSet, column_names
 from ..waveform import Waveform
+from .local import TRIAL_LAMBDAS, polish
 from .objective import FINE, Lengths, Objective, Tolerances, Tracker
 from .thesis import StageResult
+
+POLISH_FRACTION = 0.3
 
 # (field, kind, low, high): "log" factors on the base value, "add" shifts in cm.
 DIMENSIONS = (("m", "log", 0.5, 2.0), ("k", "log", 0.5, 2.0), ("kappa", "log", 0.5, 2.0),
@@ -181,7 +191,8 @@ def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker
                   sigma0: float = 0.15, lengths: Lengths = FINE, dt_ms: float | None = None,
                   stall_generations: int = 40, restarts: int = 4,
                   tied_fraction: float = 0.0, sigma_full: float = 0.08,
-                  dims: tuple = DIMENSIONS) -> StageResult:
+                  dims: tuple = DIMENSIONS, polish_fraction: float = POLISH_FRACTION,
+                  fit_f0: bool = True) -> StageResult:
     """CMA-ES from `base` (the centre of the space) for at most `budget` members, restarted
     (IPOP: population doubled, step size reset) from the best point so far whenever a run
     stalls or its step size collapses, while budget is left (Auger & Hansen 2005).
@@ -193,7 +204,7 @@ def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker
     J does not pin Q_lr, so this is not the default (with it U1's Q_lr at budget 2200 is
     1.357 instead of 1.107)."""
     sp = space(base, dims)
-    obj = Objective(target, lengths, tol, tracker, dt_ms)
+    obj = Objective(target, lengths, tol, tracker, dt_ms, fit_f0=fit_f0)
     m0, t0 = tracker.members, tracker.wall_s
     rng = np.random.default_rng(seed)
     d = sp.dim
@@ -225,8 +236,9 @@ def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker
         if best_t[0] < best[0]:
             best = (best_t[0], sub.expand(best_t[1][None])[0], best_t[2])
         sigma0 = sigma_full
+    cma_budget = budget - int(polish_fraction * budget)
     for run in range(restarts + 1):
-        left = budget - (tracker.members - m0)
+        left = cma_budget - (tracker.members - m0)
         if left < lam:
             break
         best, reason = _cma_run(obj, sp, best, lam, sigma0, rng, left, stall_generations,
@@ -236,8 +248,18 @@ def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker
         if reason.startswith("member budget"):
             break
         lam *= 2
-    best_j, best_x, r = best
-    ps = sp.ensemble(best_x[None]).member(0).replace(name=f"{base.name or 'set'} (global)")
+    left = budget - (tracker.members - m0)
+    if polish_fraction > 0 and left >= sp.dim + 1 + len(TRIAL_LAMBDAS):
+        j_before = best[0]
+        polished, reason = polish(obj, sp, best[1], left, label="global: polish")
+        if polished[0] < best[0]:
+            best = polished
+        actions.append(f"global polish (Levenberg-Marquardt): {reason}; J {j_before:.4g} -> "
+                       f"{best[0]:.4g}")
+    # The objective's best member over every call (masses as compared, `fit_f0`): at least
+    # as good as the runs' best, which only counts improvements of 1e-4 relative.
+    ps = obj.best_set.replace(name=f"{base.name or 'set'} (global)")
+    r = obj.best_row
     reached = (r["sustained"] and abs(r["f_err_hz"]) <= tol.f_hz
                and r["h_err_max_cm"] <= tol.h_cm and r["A_err_max_cm"] <= tol.a_cm)
     return StageResult("global", ps, r, tracker.members - m0, tracker.wall_s - t0,

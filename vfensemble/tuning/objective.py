@@ -27,6 +27,17 @@ fewer than two closures.
 
 Objective (dimensionless, smaller is better; tolerances ε_f, ε_h, ε_A of the thesis):
 J = (f̃/ε_f)² + mean_c (h̃_c/ε_h)² + mean_c (Ã_c/ε_A)² + (e_time/ε_A)² + (e_spec/ε_A)².
+
+f0 profile (option `fit_f0`, the global search's default). Multiplying every mass (cover
+and body) by a² with the damping ratios, stiffnesses and pressure kept maps a trajectory
+x(t) to x(t / a) exactly: m a² ẍ + b a ẋ + k x = F(x) with b = 2ζ√(mk) is the same equation
+in t / a, and the quasi-steady flow has no time constant (checked: 4.8e-4 cm over 200 ms at
+a = 1.03, P1). So each member is compared at the mass scale that matches its mean f0 to the
+experiment's: simulated with oversampled edges, its first harmonic measured, the edges
+resampled at x(r t), r = f0_exp / f0_model clipped to [1/1.1, 1.1], and its masses
+reported × 1/r² (`Evaluation.values`). The narrow f0 valley of J (0.4 Hz per 0.2 % of a
+mass, P1) leaves the search, which then moves along the waveform's shape only.
+
 Members that do not sustain vibration (diverged, decaying, or with no first harmonic) get
 J = 1e4 (2 − min(p/p_exp, 1)), p the model's peak-to-peak: worse than any vibrating member,
 still graded towards vibration.
@@ -41,6 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..analysis import align, amplitude_spectrum, interpolated_fft, short_clip_f0
+from ..analysis.alignment import shift_signal
 from ..analysis.comparison import peak_to_peak_h
 from ..ensemble import Ensemble
 from ..errors import SpecError
@@ -49,6 +61,11 @@ from ..simulate import simulate
 from ..waveform import Waveform
 
 PENALTY = 1e4
+# Alignment by the largest unbiased cross-correlation over the lag range, not the thesis'
+# first peak (MODEL.md section 3, `analysis.align`'s default): for a subharmonic waveform the
+# peak nearest zero lag is half a pattern off. U1 twin, its generating set, settled window:
+# J 3.87 with the first peak, 0.82 with the largest (the 1-pixel noise floor is 0.59).
+PEAK_FRACTION = 0.0
 CLOSED_FRACTION = 0.02  # a segment is closed where its gap is below 2 % of its largest gap
 
 
@@ -86,6 +103,10 @@ FINE = Lengths("fine", 280.0, 256.0, 512, 20.0)
 # (the 1-pixel noise floor is 0.49), so only then does J tell P1's basin from others.
 SETTLED = Lengths("fine, settled", 320.0, 256.0, 512, 60.0)
 SHORT_TRANSIENT_MS = 40.0  # short clips: the model must be past its onset
+# f0 profile (option `fit_f0`): the time-stretch factors r a member may get, and the
+# oversampling of the simulated edges that the stretch is interpolated from.
+F0_STRETCH_MAX = 1.1
+F0_OVERSAMPLE_MAX = 10
 
 
 def adapt(spec: Lengths, target: Waveform) -> Lengths:
@@ -129,6 +150,13 @@ class Evaluation:
     window: np.ndarray  # (N,) samples of the member's own aligned window (0: none)
     aligned_model: np.ndarray | None = None  # (N, L, C) when requested
     aligned_exp: np.ndarray | None = None
+    # (N, R) when requested: the vector whose squared norm is J (`Objective.compare`);
+    # NaN rows for members that do not vibrate.
+    residual: np.ndarray | None = None
+    # (N, P) parameter vectors of the members as compared: the ensemble's, masses × 1/r²
+    # under the f0 profile (`Objective(fit_f0=True)`), r the time stretch (N,).
+    values: np.ndarray | None = None
+    stretch: np.ndarray | None = None
 
     def __len__(self) -> int:
         return self.objective.shape[0]
@@ -198,8 +226,9 @@ class Objective:
     """J and the error variables of ensembles against `target` on one stage's lengths."""
 
     def __init__(self, target: Waveform, lengths: Lengths, tol: Tolerances,
-                 tracker: Tracker, dt_ms: float | None = None) -> None:
+                 tracker: Tracker, dt_ms: float | None = None, fit_f0: bool = False) -> None:
         self.lengths = adapt(lengths, target)
+        self.fit_f0 = fit_f0
         self.fs = float(target.fs_hz)
         n_exp = int(round(self.lengths.exp_ms * self.fs / 1000.0))
         self.exp = np.asarray(target.data, dtype=np.float64)[:n_exp]
@@ -211,6 +240,7 @@ class Objective:
         self.short = cycles < 3.0
         self.best_j = np.inf
         self.best_set: ParameterSet | None = None
+        self.best_row: dict | None = None
         # Every member evaluated (values, J): the near-optimal ones give the uncertainty.
         self.archive_values: list[np.ndarray] = []
         self.archive_j: list[np.ndarray] = []
@@ -225,24 +255,35 @@ class Objective:
     def exp_ptp(self) -> float:
         return float(np.ptp(self.exp, axis=0).max())
 
-    def __call__(self, ens: Ensemble, stage: str = "", keep_aligned: bool = False
-                 ) -> Evaluation:
+    def __call__(self, ens: Ensemble, stage: str = "", keep_aligned: bool = False,
+                 residuals: bool = False) -> Evaluation:
         if self.tracker.remaining < len(ens):
             raise BudgetExhausted(f"budget of {self.tracker.budget} members spent")
-        res = simulate(ens, duration_ms=self.lengths.sim_ms, dt_ms=self.dt_ms,
-                       fs_hz=self.fs)
-        model = res.edges[:, self.skip:]
-        ev = self.compare(model, res.diverged, keep_aligned)
+        if self.fit_f0 and not self.short:
+            model, diverged, stretch = self._stretched(ens)
+        else:
+            res = simulate(ens, duration_ms=self.lengths.sim_ms, dt_ms=self.dt_ms,
+                           fs_hz=self.fs)
+            model, diverged, stretch = res.edges[:, self.skip:], res.diverged, None
+        ev = self.compare(model, diverged, keep_aligned, residuals)
+        values = ens.values.copy()
+        if stretch is not None:
+            lay = ens.layout
+            for name in ("m", "m_body"):
+                values[:, lay.slices[name]] /= (stretch ** 2)[:, None]
+        ev.values, ev.stretch = values, stretch
         tr = self.tracker
         tr.members += len(ens)
         tr.calls += 1
-        self.archive_values.append(ens.values.copy())
+        self.archive_values.append(values)
         self.archive_j.append(ev.objective.copy())
         i = ev.best()
         improved = ev.objective[i] < self.best_j
         if improved:
             self.best_j = float(ev.objective[i])
-            self.best_set = ens.member(i)
+            self.best_set = ParameterSet.from_vector(values[i], ens.n, ens.body, ens.aero,
+                                                     name=ens.names[i])
+            self.best_row = ev.row(i)
         tr.history.append({"call": tr.calls, "stage": stage, "lengths": self.lengths.name,
                            "members": len(ens), "members_total": tr.members,
                            "wall_s": tr.wall_s, "best_objective": float(ev.objective[i]),
@@ -252,6 +293,37 @@ class Objective:
             if tr.on_improve is not None:
                 tr.on_improve(self.best_set, tr.last_row, stage)
         return ev
+
+    def _stretched(self, ens: Ensemble) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The f0 profile (module docstring): model edges (N, samples − skip, C) resampled
+        at x(r t), the divergence flags and the stretch r (N,)."""
+        from ..simulate import DEFAULT_DT_MS
+
+        dt = self.dt_ms if self.dt_ms is not None else DEFAULT_DT_MS
+        decim = int(round(1000.0 / self.fs / dt))
+        k = max(q for q in range(1, F0_OVERSAMPLE_MAX + 1) if decim % q == 0)
+        n_out = int(np.floor(self.lengths.sim_ms * self.fs / 1000.0 + 1e-9))
+        res = simulate(ens, duration_ms=self.lengths.sim_ms * F0_STRETCH_MAX + 4000.0 / self.fs,
+                       dt_ms=self.dt_ms, fs_hz=self.fs * k)
+        fine = res.edges  # (N, M, C) at k × fs
+        coarse = fine[:, ::k]
+        n_w = min(self.lengths.n_fft, self.exp.shape[0])
+        f_exp = np.nanmean(interpolated_fft(self.exp[:n_w], self.fs, n_fft=self.lengths.n_fft,
+                                            axis=-2).f0_hz)
+        win = coarse[:, self.skip:self.skip + n_w]
+        ok = np.isfinite(win).all(axis=(1, 2)) & ~res.diverged
+        f_mod = np.full(len(ens), np.nan)
+        if ok.any():
+            f_mod[ok] = np.nanmean(interpolated_fft(win[ok], self.fs, n_fft=self.lengths.n_fft,
+                                                    axis=-2).f0_hz, axis=-1)
+        r = np.where(np.isfinite(f_mod) & (f_mod > 0), f_exp / np.where(f_mod > 0, f_mod, 1.0),
+                     1.0)
+        r = np.clip(r, 1.0 / F0_STRETCH_MAX, F0_STRETCH_MAX)
+        pos = r[:, None] * (np.arange(self.skip, n_out) * k)[None, :]
+        safe = np.where(np.isfinite(fine), fine, 0.0)
+        model = shift_signal(safe, pos)
+        model[~np.isfinite(fine).all(axis=(1, 2))] = np.nan
+        return model, res.diverged, r
 
     def noise_floor(self, noise_cm: float, realizations: int = 16, seed: int = 0) -> float:
         """Median J of the experiment against itself plus Gaussian noise of `noise_cm` rms
@@ -265,9 +337,14 @@ class Objective:
         ev = self.compare(noisy, np.zeros(realizations, dtype=bool))
         return float(np.median(ev.objective))
 
-    def compare(self, model: np.ndarray, diverged: np.ndarray, keep_aligned: bool = False
-                ) -> Evaluation:
-        """Error variables of `model` (N, samples, C) against the experiment."""
+    def compare(self, model: np.ndarray, diverged: np.ndarray, keep_aligned: bool = False,
+                residuals: bool = False) -> Evaluation:
+        """Error variables of `model` (N, samples, C) against the experiment.
+
+        With `residuals`, also the vector r (N, R) with J = |r|² for every vibrating member
+        (the least-squares form of J that `local.polish` linearizes):
+        [f̃/ε_f, h̃_c/(ε_h √C), Ã_c/(ε_A √C), (x_e − x_m)(n, c)/(ε_A √(L C)) over the
+        member's own window (zero past it), (|X_e| − |X_m|)(f, c)/(ε_A √C)]."""
         n_mem, _, c = model.shape
         nseg = c // 2
         finite = np.isfinite(model).all(axis=(1, 2)) & ~np.asarray(diverged, dtype=bool)
@@ -294,12 +371,18 @@ class Objective:
         # Each member keeps its own aligned window (own_window), cut to the stage's FFT
         # length: a member's numbers never depend on the batch it was simulated in, so the
         # search and the final report agree (issue 5 problem 1).
-        al = align(self.exp, safe[idx], self.fs, max_lag=max_lag, own_window=True)
+        al = align(self.exp, safe[idx], self.fs, max_lag=max_lag, own_window=True,
+                   peak_fraction=PEAK_FRACTION)
         win = np.minimum(al.length, self.lengths.n_fft)
         feats: dict[str, np.ndarray] = {}
+        n_res = 1 + 2 * c + self.lengths.n_fft * c + (self.lengths.n_fft // 2 + 1) * c
+        res_vec = np.full((idx.size, n_res), np.nan) if residuals else None
         for w_len in np.unique(win):
             g = np.flatnonzero(win == w_len)
             part = self._features(al.exp[g, :w_len], al.model[g, :w_len], nseg)
+            if res_vec is not None:
+                res_vec[g] = self._residual(part, al.exp[g, :w_len] - al.model[g, :w_len])
+            part.pop("spec_diff")
             for k, v in part.items():
                 if k not in feats:
                     feats[k] = np.full((idx.size,) + v.shape[1:], np.nan)
@@ -315,6 +398,9 @@ class Objective:
         out.sustained[sel] = True
         for name, val in feats.items():
             getattr(out, name)[idx] = val
+        if res_vec is not None:
+            out.residual = np.full((n_mem, n_res), np.nan)
+            out.residual[sel] = res_vec[good]
         out.delay_ms[idx] = al.delay_ms
         out.window[idx] = win
         if keep_aligned:
@@ -341,11 +427,26 @@ class Objective:
             "a_tilde_cm": ae - am,
             "time_rms_cm": np.sqrt(np.mean((e_w - m_w) ** 2, axis=(1, 2))),
             "spectral_cm": np.sqrt(np.sum((se - sm) ** 2, axis=1).mean(axis=1)),
+            "spec_diff": se - sm,
             "phase_lr_err_deg": np.degrees(np.angle(np.exp(1j * d_ph))),
             "closed_err": _closed_fraction(m_w) - _closed_fraction(e_w),
             "exp_f0_hz": fe, "model_f0_hz": fm, "exp_a0_cm": ae, "model_a0_cm": am,
             "exp_h_cm": he, "model_h_cm": hm, "exp_phase_rad": pe, "model_phase_rad": pm,
         }
+
+    def _residual(self, part: dict[str, np.ndarray], diff: np.ndarray) -> np.ndarray:
+        """r (G, R) of `compare` for pairs sharing one window, `diff` = x_e − x_m (G, L, C)."""
+        g, w_len, c = diff.shape
+        tol = self.tol
+        time = np.zeros((g, self.lengths.n_fft, c))
+        time[:, :w_len] = diff / (tol.a_cm * np.sqrt(w_len * c))
+        h = np.where(np.isfinite(part["h_tilde_cm"]), part["h_tilde_cm"], 0.0)
+        return np.concatenate([part["f_tilde_hz"][:, None] / tol.f_hz,
+                               h / (tol.h_cm * np.sqrt(c)),
+                               part["a_tilde_cm"] / (tol.a_cm * np.sqrt(c)),
+                               time.reshape(g, -1),
+                               part["spec_diff"].reshape(g, -1) / (tol.a_cm * np.sqrt(c))],
+                              axis=1)
 
     def _harmonics(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """First-harmonic (f0 Hz, A0, phase rad) of (N, L, C), each (N, C)."""

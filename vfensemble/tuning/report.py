@@ -90,7 +90,7 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
          tol: Tolerances | None = None, budget: int | None = None, seed: int = 0,
          dt_ms: float | None = None,
          on_improve: Callable[[ParameterSet, dict, str], None] | None = None,
-         data_start: bool = False) -> TuneResult:
+         data_start: bool = False, starts: int = 1) -> TuneResult:
     """Tune `start` to `target` (cm) by `method` (thesis, global or both).
 
     Option `data_start`: first move `start` to the data-driven start (`start.py`: rest
@@ -110,6 +110,8 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     if target.data.shape[1] != 2 * start.n:
         raise SpecError(f"{target.source}: {target.data.shape[1]} channels, but the model has "
                         f"{start.n} segments per fold ({2 * start.n} channels)")
+    if starts < 1:
+        raise SpecError(f"--starts: must be a positive number of global searches, got {starts}")
     if data_start and method == "thesis":
         raise SpecError("--data-start: runs the data-driven start and the global search; "
                         "use --method global or both")
@@ -144,10 +146,10 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
         stages[-1].actions.append("method thesis: global search not run (use --method both "
                                   "to hand over automatically)")
     if run_global:
-        left = int(tracker.remaining) if budget is not None else 6000
-        if left >= 16:
-            stages.append(global_search(target, best, tol, tracker, budget=left, seed=seed,
-                                        dt_ms=dt_ms, lengths=lengths, **g_opts))
+        left = int(tracker.remaining) if budget is not None else 6000 * starts
+        if left >= 16 * starts:
+            stages.append(_portfolio(target, best, tol, tracker, left, seed, starts, dt_ms,
+                                     lengths, g_opts))
             if stages[-1].row["objective"] <= _final_j(stages[:-1]):
                 best = stages[-1].best
             else:
@@ -159,6 +161,50 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     out = finish(target, best, stages, tracker, tol, dt_ms, method, lengths)
     out.trajectory = trajectory
     return out
+
+
+def _portfolio(target: Waveform, base: ParameterSet, tol: Tolerances, tracker: Tracker,
+               budget: int, seed: int, starts: int, dt_ms: float | None, lengths: Lengths,
+               g_opts: dict) -> StageResult:
+    """`starts` independent global searches from `base` (seeds seed, seed + 1, ...), the
+    budget split evenly; the one with the lowest J wins. The near-optimal members of all of
+    them give the uncertainty: a Q_lr that differs between local optima of similar J is not
+    pinned by the data, and the spread says so."""
+    runs: list[StageResult] = []
+    m0 = tracker.members
+    hook = tracker.on_improve
+    best_j = [np.inf]
+
+    def forward(ps: ParameterSet, row: dict, stage: str) -> None:
+        # A later start's improvements count only once they beat every earlier start, so
+        # params.toml always holds the best set so far.
+        if hook is not None and row["objective"] < best_j[0]:
+            best_j[0] = row["objective"]
+            hook(ps, row, stage)
+
+    tracker.on_improve = forward
+    try:
+        for k in range(starts):
+            # The last search also gets what the others left unspent.
+            per = budget // starts if k < starts - 1 else budget - (tracker.members - m0)
+            runs.append(global_search(target, base, tol, tracker, budget=per, seed=seed + k,
+                                      dt_ms=dt_ms, lengths=lengths, **g_opts))
+    finally:
+        tracker.on_improve = hook
+    if starts == 1:
+        return runs[0]
+    win = min(range(starts), key=lambda i: runs[i].row["objective"])
+    best = runs[win]
+    actions = [f"global start {k + 1} of {starts} (seed {seed + k}, {r.members} members): "
+               f"J {r.row['objective']:.4g}, Q_lr {q_factors(r.best)['Q_lr']:.4f}"
+               + (" (kept: lowest J)" if k == win else "") for k, r in enumerate(runs)]
+    for r in runs:
+        if r is not best and r.objective is not None and best.objective is not None:
+            best.objective.archive_values += r.objective.archive_values
+            best.objective.archive_j += r.objective.archive_j
+    actions += [a for r in runs for a in r.actions]
+    return StageResult("global", best.best, best.row, sum(r.members for r in runs),
+                       sum(r.wall_s for r in runs), best.reached, actions, best.objective)
 
 
 def _final_j(stages: list[StageResult]) -> float:

@@ -1,0 +1,61 @@
+"""The least-squares form of the objective and the Levenberg-Marquardt polish (issue 5
+section 3), and the alignment the objective uses for subharmonic waveforms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vfensemble.ensemble import Ensemble
+from vfensemble.params import nominal, subject
+from vfensemble.tuning.global_search import WIDE_DIMENSIONS, space
+from vfensemble.tuning.local import polish
+from vfensemble.tuning.objective import SETTLED, Objective, Tolerances, Tracker, pixel_cm_of
+from vfensemble.tuning.twins import SYNTHETIC_DIR
+from vfensemble.waveform import read_waveform
+
+
+@pytest.fixture(scope="module")
+def u1_objective():
+    wf = read_waveform(SYNTHETIC_DIR / "U1.csv")
+    return Objective(wf, SETTLED, Tolerances(), Tracker())
+
+
+def test_squared_residual_norm_is_the_objective_and_non_vibrating_rows_are_nan(u1_objective):
+    sets = [subject("U1"), subject("H1"), nominal(), nominal().replace(Ps=0.0005)]
+    ev = u1_objective(Ensemble.from_sets(sets), residuals=True)
+    assert ev.sustained.tolist() == [True, True, True, False]
+    norm2 = np.sum(ev.residual[:3] ** 2, axis=1)
+    assert np.allclose(norm2, ev.objective[:3], rtol=1e-12)
+    assert np.isnan(ev.residual[3]).all()
+    # Without the request nothing extra is kept.
+    assert u1_objective(Ensemble.from_sets(sets[:1])).residual is None
+
+
+def test_subharmonic_twin_aligned_by_its_largest_correlation_reaches_the_noise_floor(
+        u1_objective):
+    # U1 vibrates with period 2: the correlation peak nearest zero lag is half a pattern off
+    # (J 3.87 there); the largest peak gives its own generating set J near the 1-pixel floor.
+    j = u1_objective(Ensemble.from_sets([subject("U1")])).objective[0]
+    floor = u1_objective.noise_floor(pixel_cm_of(read_waveform(SYNTHETIC_DIR / "U1.csv")))
+    assert j < 1.6 * floor
+
+
+def test_polish_descends_from_a_perturbed_set_within_its_budget():
+    wf = read_waveform(SYNTHETIC_DIR / "H3.csv")
+    tracker = Tracker()
+    obj = Objective(wf, SETTLED, Tolerances(), tracker)
+    sp = space(subject("H3"), WIDE_DIMENSIONS)
+    x0 = np.full(sp.dim, 0.5)
+    x0[sp.names.index("m_R_1")] = 0.56  # right ventral mass 8 % heavier
+    x0[sp.names.index("k_L_2")] = 0.45
+    j_truth = obj(sp.ensemble(np.full((1, sp.dim), 0.5))).objective[0]
+    j0 = obj(sp.ensemble(x0[None])).objective[0]
+    before = tracker.members
+    (j, x, row), why = polish(obj, sp, x0, budget=600)
+    assert tracker.members - before <= 600
+    assert j <= j0 and row["objective"] == j
+    # Most of the way back to the generating set's own J.
+    assert j - j_truth < 0.2 * (j0 - j_truth), why
+    again = polish(Objective(wf, SETTLED, Tolerances(), Tracker()), sp, x0, budget=600)
+    assert np.array_equal(again[0][1], x)
