@@ -59,3 +59,24 @@ def test_polish_descends_from_a_perturbed_set_within_its_budget():
     assert j - j_truth < 0.2 * (j0 - j_truth), why
     again = polish(Objective(wf, SETTLED, Tolerances(), Tracker()), sp, x0, budget=600)
     assert np.array_equal(again[0][1], x)
+
+
+def test_f0_profile_compares_a_member_at_the_mass_scale_that_matches_the_experiment():
+    # All masses × a² stretch the trajectory in time by a (f0 / a) and change nothing else:
+    # under the f0 profile that member is compared, and reported, at the generating masses.
+    wf = read_waveform(SYNTHETIC_DIR / "H3.csv")
+    truth = subject("H3")
+    a = 1.04
+    slow = truth.replace(m=truth.m * a * a, m_body=truth.m_body * a * a)
+    plain = Objective(wf, SETTLED, Tolerances(), Tracker())
+    prof = Objective(wf, SETTLED, Tolerances(), Tracker(), fit_f0=True)
+    j_truth = plain(Ensemble.from_sets([truth])).objective[0]
+    assert plain(Ensemble.from_sets([slow])).objective[0] > 20 * j_truth
+    ev = prof(Ensemble.from_sets([slow, truth]))
+    assert ev.stretch[0] == pytest.approx(a, rel=2e-3)
+    assert ev.stretch[1] == pytest.approx(1.0, abs=2e-3)
+    assert ev.objective[0] == pytest.approx(j_truth, rel=0.15)
+    back = prof.best_set if prof.best_j == ev.objective[0] else None
+    m_scaled = ev.values[0][Ensemble.from_sets([truth]).layout.slices["m"]]
+    assert np.allclose(m_scaled, truth.m.ravel(), rtol=5e-3)
+    assert back is None or np.allclose(back.m, truth.m, rtol=5e-3)

@@ -50,11 +50,11 @@ def test_p1_rest_positions_from_the_waveform_are_near_the_generating_set(p1_star
     assert err < 0.02 and err < 0.5 * nominal_err
 
 
-def test_p1_start_meets_the_tolerances_and_settled_j_tells_it_from_the_truth(p1_start):
-    """The start meets the thesis tolerances. With 20 ms of onset dropped (FINE) the
-    generating set's J is no better than the start's (measured 2.59 against 2.56, at Q_lr
-    1.167 against 1.025): P1 is still settling there. With 60 ms dropped (SETTLED) it is
-    within the 1-pixel noise floor (measured 0.62, floor 0.49) and far below the start."""
+def test_p1_start_meets_the_tolerances_and_the_generating_set_is_at_the_noise_floor(p1_start):
+    """The start meets the thesis tolerances. The generating set's J is within 1.5 × the
+    1-pixel noise floor on both windows (measured 0.64 with 20 ms of onset dropped, 0.62
+    with 60 ms, floor 0.49; 2.59 on the first window while the objective aligned by the
+    thesis' first correlation peak) and far below the start's."""
     wf, st = p1_start
     assert st.reached and st.row["sustained"]
     truth = Ensemble.from_sets([subject("P1")])
@@ -63,7 +63,7 @@ def test_p1_start_meets_the_tolerances_and_settled_j_tells_it_from_the_truth(p1_
     floor = settled.noise_floor(pixel_cm_of(wf))
     j_fine = float(fine(truth).objective[0])
     j_settled = float(settled(truth).objective[0])
-    assert j_settled <= 1.5 * floor < j_fine
+    assert max(j_fine, j_settled) <= 1.5 * floor
     assert j_settled + floor < st.row["objective"]
 
 

@@ -365,6 +365,9 @@ class Objective:
             exp_phase_rad=nan.copy(), model_phase_rad=nan.copy(),
             window=np.zeros(n_mem, dtype=np.int64))
         idx = np.flatnonzero(ok)
+        n_res = 1 + 2 * c + self.lengths.n_fft * c + (self.lengths.n_fft // 2 + 1) * c
+        if residuals:
+            out.residual = np.full((n_mem, n_res), np.nan)
         if idx.size == 0:
             return out
         max_lag = max(2, min(self.exp.shape[0], model.shape[1]) // (2 if self.short else 4))
@@ -375,7 +378,6 @@ class Objective:
                    peak_fraction=PEAK_FRACTION)
         win = np.minimum(al.length, self.lengths.n_fft)
         feats: dict[str, np.ndarray] = {}
-        n_res = 1 + 2 * c + self.lengths.n_fft * c + (self.lengths.n_fft // 2 + 1) * c
         res_vec = np.full((idx.size, n_res), np.nan) if residuals else None
         for w_len in np.unique(win):
             g = np.flatnonzero(win == w_len)
@@ -399,7 +401,6 @@ class Objective:
         for name, val in feats.items():
             getattr(out, name)[idx] = val
         if res_vec is not None:
-            out.residual = np.full((n_mem, n_res), np.nan)
             out.residual[sel] = res_vec[good]
         out.delay_ms[idx] = al.delay_ms
         out.window[idx] = win
