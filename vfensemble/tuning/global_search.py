@@ -19,12 +19,17 @@ Every draw comes from one seeded numpy Generator, and the kernel is deterministi
 is repeatable for a given seed. Objective: `objective.Objective` (thesis error variables,
 aligned time-domain and spectral errors, non-vibrating members penalized).
 
-Polish: the last `polish_fraction` of the budget (at least) goes to a Levenberg-Marquardt
-descent from the best point (`local.polish`): J is a sum of squares, and near a minimum a
-Gauss-Newton step gets in a few launches what CMA-ES needs hundreds of generations for.
-Measured on the P1 twin (settled window, data-driven start, 6000 members): J 2.27 / 2.57 /
-1.32 after CMA-ES for seeds 0 / 1 / 2, 1.10 / 1.74 / 0.81 after the polish (324-864
-members, a few seconds each).
+Local phase: the last `polish_fraction` (half) of the budget goes to a Levenberg-Marquardt
+descent from the best point (`local.polish`: J is a sum of squares, and near a minimum a
+Gauss-Newton step gets in a few launches what CMA-ES needs hundreds of generations for),
+then to basin hops around the best point, each ended by a short polish (`_hops`).
+Measured on the P1 twin (settled window, data-driven start, 6000 members, polish only):
+J 2.27 / 2.57 / 1.32 after CMA-ES for seeds 0 / 1 / 2, 1.10 / 1.74 / 0.81 after the polish
+(324-864 members, a few seconds each); the generating set's own J is 0.62.
+
+The objective runs with the f0 profile (`objective.Objective(fit_f0=True)`): every member
+is compared at the common mass scale that matches its f0 to the experiment's, which removes
+the narrowest valley of J (0.4 Hz of f0 per 0.2 % of a mass) from the search.
 
 Uncertainty: the near-optimal members (J within 5 % of the best) of every generation give
 the spread of each parameter and of (Q_lr, Q_ap) (`report.uncertainty`).

@@ -100,9 +100,13 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     the final report then use `objective.SETTLED` (60 ms onset dropped), and the global
     search searches
     WIDE_DIMENSIONS (d per layer, ζ) with a step of DATA_START_SIGMA around the start.
-    Measured on the P1 twin (6000 members, about 55 s on 2 cores): Q_lr 1.171, 1.113 and
-    1.381 for seeds 0, 1, 2 against the true 1.167 (from nominal with FINE: 1.02-1.45); on
-    U1 and H1 it ends further from the truth than the default path. Not the default."""
+
+    Option `starts`: that many global searches (seeds seed, seed + 1, ...), the budget split
+    evenly, the lowest J kept (`_portfolio`); the near-optimal members of all of them give
+    the uncertainty. Measured on the twins (data_start, 4 starts, 8000 members, about 70 s
+    on 2 cores), Q_lr tuned / true: P1 1.215 / 1.167, U1 1.201 / 1.140, U2 1.499 / 1.199
+    (the tuned set's J is below the generating set's: Q_lr is not identified there), U4
+    2.269 / 1.667 (README, "Tuning"). Neither option is the default."""
     if method not in METHODS:
         raise SpecError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
     if budget is not None and budget < 1:
