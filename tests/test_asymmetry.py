@@ -162,3 +162,19 @@ def test_random_ensemble_matches_the_definitions_literally():
     np.testing.assert_array_equal(q["Q_lr"], np.maximum(q["Qm_lr"], q["Qk_lr"]))
     np.testing.assert_array_equal(q["Q_ap"], np.maximum(q["Qm_ap"], q["Qk_ap"]))
     assert np.all(q["Q_lr"] >= 1.0) and np.all(q["Q_ap"] >= 1.0)
+
+
+def test_fold_sides_say_which_fold_carries_the_asymmetry():
+    from vfensemble.asymmetry import fold_sides
+    from vfensemble.params import subject
+
+    # U4: the right fold's stiffness is 0.6 of the left's at (almost) equal mass; P1: the
+    # right fold is the heavier (ventral cover mass 1.5 ×). Q_lr is 1.667 and 1.167 either
+    # way round; the signed ratios tell the side.
+    u4 = fold_sides(subject("U4").m, subject("U4").k)
+    assert float(u4["k_right_over_left"]) == pytest.approx(0.6, rel=1e-9)
+    assert float(u4["m_right_over_left"]) == pytest.approx(1.0, abs=0.01)
+    p1 = fold_sides(subject("P1").m, subject("P1").k)
+    assert float(p1["m_right_over_left"]) == pytest.approx(7 / 6, rel=1e-9)
+    mirrored = fold_sides(subject("P1").m[::-1], subject("P1").k[::-1])
+    assert float(mirrored["m_right_over_left"]) == pytest.approx(6 / 7, rel=1e-9)

@@ -42,6 +42,9 @@ def test_writes_params_report_and_recording(h1_out):
     assert abs(f["f_err_hz"]) <= 1.0 and f["h_err_max_cm"] <= 0.01
     assert rep["members_evaluated"] == sum(s["members"] for s in rep["stages"])
     assert rep["Q_lr"] >= 1.0 and rep["Q_ap"] >= 1.0 and "uncertainty" in rep
+    sides = rep["fold_sides"]
+    # Q_lr is the larger of the two ratios, whichever fold is larger.
+    assert rep["Q_lr"] == pytest.approx(max(max(v, 1 / v) for v in sides.values()), rel=1e-9)
     ps = load_toml(out / "params.toml")
     assert ps.n == 3
     assert "factor_m" in (out / "params.toml").read_text()

@@ -34,6 +34,21 @@ def lr_factor(x: np.ndarray) -> np.ndarray:
         per_fold[..., 0], per_fold[..., 1])
 
 
+def right_over_left(x: np.ndarray) -> np.ndarray:
+    """Σ x^R / Σ x^L over layers and segments, (..., 2, 2, n) → (...): the side that Q_lr's
+    max/min (eqs. 5.11-5.12) hides; above 1 where the right fold has more."""
+    x = np.asarray(x, dtype=np.float64)
+    per_fold = _reduce_small_axes(np.add, x.reshape(x.shape[:-2] + (-1,)))  # (..., 2)
+    return per_fold[..., 1] / per_fold[..., 0]
+
+
+def fold_sides(m: np.ndarray, k: np.ndarray) -> dict[str, np.ndarray]:
+    """Signed left/right ratios: `m_right_over_left`, `k_right_over_left` (masses in g,
+    stiffnesses in g/ms²; shapes (..., 2, 2, n) → (...))."""
+    return {"m_right_over_left": right_over_left(_check("m", m)),
+            "k_right_over_left": right_over_left(_check("k", k))}
+
+
 def ap_factor(x: np.ndarray) -> np.ndarray:
     """Anterior/posterior factor of eq. 5.13: the largest max_i/min_i over folds and layers.
 

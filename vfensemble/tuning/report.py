@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..asymmetry import factors_from_arrays
+from ..asymmetry import factors_from_arrays, fold_sides
 from ..ensemble import Ensemble
 from ..errors import SpecError
 from ..params import ParameterSet, factors_on_nominal, layout
@@ -68,6 +68,8 @@ def uncertainty(values: np.ndarray, j: np.ndarray, n: int, body: str, aero: str,
                            "best_objective": jb}
     for key in ("Q_lr", "Q_ap"):
         v = np.asarray(q[key])
+        out[key] = {"min": float(v.min()), "max": float(v.max()), "std": float(v.std())}
+    for key, v in fold_sides(ens["m"], ens["k"]).items():
         out[key] = {"min": float(v.min()), "max": float(v.max()), "std": float(v.std())}
     lay = layout(n)
     vals = values[near]
@@ -255,6 +257,8 @@ def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], trac
         "Q": q_factors(best),
         "Q_lr": q_factors(best)["Q_lr"],
         "Q_ap": q_factors(best)["Q_ap"],
+        # Which fold carries the asymmetry (Q_lr is a max/min and does not say).
+        "fold_sides": {k: float(v) for k, v in fold_sides(best.m, best.k).items()},
         "uncertainty": unc,
     }
     if best.n == 3:
@@ -294,7 +298,9 @@ def report_markdown(rep: dict[str, Any]) -> str:
         lines.append(f"| {c} | {num(h, '+.4f')} | {num(a, '+.4f')} |")
     u = rep["uncertainty"]
     lines += ["", "## Asymmetry (MODEL.md section 5)", "",
-              f"Q_lr = {rep['Q_lr']:.4f}, Q_ap = {rep['Q_ap']:.4f}"]
+              f"Q_lr = {rep['Q_lr']:.4f}, Q_ap = {rep['Q_ap']:.4f}; right/left sums: "
+              f"mass {rep['fold_sides']['m_right_over_left']:.4f}, stiffness "
+              f"{rep['fold_sides']['k_right_over_left']:.4f}"]
     if u.get("members"):
         lines.append(f"near-optimal members (J within {100 * u['fraction']:g} % of the best "
                      f"plus the noise floor {u['noise_objective']:.3g}): "
