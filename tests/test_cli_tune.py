@@ -110,6 +110,7 @@ def test_pixel_waveform_without_a_scale_is_refused(bagls_wave, tmp_path):
 @pytest.mark.parametrize("args, needle", [
     (["--budget", "0"], "--budget"),
     (["--starts", "0"], "--starts"),
+    (["--time-weight", "0"], "--time-weight"),
     (["--tol-f", "0"], "f_hz"),
     (["--tol-h", "-1"], "h_cm"),
     (["--start", "missing.toml"], "missing.toml"),

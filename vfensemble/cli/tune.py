@@ -75,6 +75,9 @@ def tune(
     starts: int = typer.Option(1, "--starts", help="Independent global searches (seeds "
                                "SEED, SEED+1, ...; the budget split between them); the "
                                "lowest objective wins."),
+    time_weight: float = typer.Option(1.0, "--time-weight", help="Weight w of the aligned "
+                                      "time-domain error in the objective J (the only term "
+                                      "free of noise bias)."),
     budget: int = typer.Option(None, "--budget", help="Most members to evaluate "
                                "(default: unlimited for thesis, 6000 for global)."),
     tol_f: float = typer.Option(1.0, "--tol-f", help="eps_f (Hz)."),
@@ -92,6 +95,8 @@ def tune(
 
         if budget is not None and budget < 1:
             raise SpecError(f"--budget: must be a positive number of members, got {budget}")
+        if not time_weight > 0:
+            raise SpecError(f"--time-weight: must be a number > 0, got {time_weight}")
         if starts < 1:
             raise SpecError(f"--starts: must be a positive number of searches, got {starts}")
         if px_cm is not None and not px_cm > 0:
@@ -103,7 +108,7 @@ def tune(
 
         init("cpu", None)
         run(target, ps, method.value, tol, budget, seed, dt, out, data_start=data_start,
-            starts=starts)
+            starts=starts, time_weight=time_weight)
 
 
 def write_params(out: Path, ps, info: dict | None = None) -> Path:
@@ -117,7 +122,7 @@ def write_params(out: Path, ps, info: dict | None = None) -> Path:
 
 
 def run(target, ps, method: str, tol, budget, seed: int, dt, out: Path,
-        data_start: bool = False, starts: int = 1) -> None:
+        data_start: bool = False, starts: int = 1, time_weight: float = 1.0) -> None:
     from ..io import write_json_atomic, write_text_atomic
     from ..recording.tuning import write_tuning
     from ..tuning.report import report_markdown
@@ -131,7 +136,8 @@ def run(target, ps, method: str, tol, budget, seed: int, dt, out: Path,
                                                         "objective": row["objective"]})
 
     res = tune_fn(target, ps, method=method, tol=tol, budget=budget, seed=seed, dt_ms=dt,
-                  on_improve=improved, data_start=data_start, starts=starts)
+                  on_improve=improved, data_start=data_start, starts=starts,
+                  time_weight=time_weight)
     best = res.best.replace(name="tuned")
     write_params(out, best, {"stage": "final", "objective": res.report["final"]["objective"]})
     write_json_atomic(out / "report.json", res.report)

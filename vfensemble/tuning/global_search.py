@@ -200,7 +200,7 @@ def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker
                   stall_generations: int = 40, restarts: int = 4,
                   tied_fraction: float = 0.0, sigma_full: float = 0.08,
                   dims: tuple = DIMENSIONS, polish_fraction: float = POLISH_FRACTION,
-                  fit_f0: bool = True) -> StageResult:
+                  fit_f0: bool = True, time_weight: float | None = None) -> StageResult:
     """CMA-ES from `base` (the centre of the space) for at most `budget` members, restarted
     (IPOP: population doubled, step size reset) from the best point so far whenever a run
     stalls or its step size collapses, while budget is left (Auger & Hansen 2005).
@@ -212,7 +212,8 @@ def global_search(target: Waveform, base: ParameterSet, tol: Tolerances, tracker
     J does not pin Q_lr, so this is not the default (with it U1's Q_lr at budget 2200 is
     1.357 instead of 1.107)."""
     sp = space(base, dims)
-    obj = Objective(target, lengths, tol, tracker, dt_ms, fit_f0=fit_f0)
+    obj = Objective(target, lengths, tol, tracker, dt_ms, fit_f0=fit_f0,
+                    time_weight=time_weight)
     m0, t0 = tracker.members, tracker.wall_s
     rng = np.random.default_rng(seed)
     d = sp.dim

@@ -26,7 +26,14 @@ least-squares sinusoid at that f0, and h from the peak-to-peak of the clip when 
 fewer than two closures.
 
 Objective (dimensionless, smaller is better; tolerances ε_f, ε_h, ε_A of the thesis):
-J = (f̃/ε_f)² + mean_c (h̃_c/ε_h)² + mean_c (Ã_c/ε_A)² + (e_time/ε_A)² + (e_spec/ε_A)².
+J = (f̃/ε_f)² + mean_c (h̃_c/ε_h)² + mean_c (Ã_c/ε_A)² + w (e_time/ε_A)² + (e_spec/ε_A)²,
+w = 1 by default (`Tracker.time_weight`, `tune --time-weight`). Only e_time is the
+likelihood of the data under Gaussian camera noise: h̃ (peak-to-peak of the noisy edges) and
+the amplitude spectra carry a noise bias that a model can trade against its shape. With
+w = 1 sets exist that score below the generating set while their time-domain error is
+larger (H1 twin: J 0.863 against 0.867, e_time 0.00621 against 0.00525 cm; P1: 0.568 /
+0.617 with 0.00527 / 0.00483 cm; U2: 0.692 / 1.074 with 0.00558 / 0.00493 cm,
+`datasets/synthetic/lookalikes/`); with w = 10 all three score above it.
 
 f0 profile (option `fit_f0`, the global search's default). Multiplying every mass (cover
 and body) by a² with the damping ratios, stiffnesses and pressure kept maps a trajectory
@@ -202,6 +209,7 @@ class Tracker:
 
     budget: int | None = None
     on_improve: Callable[[ParameterSet, dict, str], None] | None = None
+    time_weight: float = 1.0  # w of the time-domain term of J for every objective of the tune
     members: int = 0
     calls: int = 0
     t0: float = field(default_factory=time.perf_counter)
@@ -226,9 +234,14 @@ class Objective:
     """J and the error variables of ensembles against `target` on one stage's lengths."""
 
     def __init__(self, target: Waveform, lengths: Lengths, tol: Tolerances,
-                 tracker: Tracker, dt_ms: float | None = None, fit_f0: bool = False) -> None:
+                 tracker: Tracker, dt_ms: float | None = None, fit_f0: bool = False,
+                 time_weight: float | None = None) -> None:
         self.lengths = adapt(lengths, target)
         self.fit_f0 = fit_f0
+        time_weight = tracker.time_weight if time_weight is None else time_weight
+        if not (np.isfinite(time_weight) and time_weight > 0):
+            raise SpecError(f"--time-weight: must be a finite number > 0, got {time_weight!r}")
+        self.time_weight = float(time_weight)
         self.fs = float(target.fs_hz)
         n_exp = int(round(self.lengths.exp_ms * self.fs / 1000.0))
         self.exp = np.asarray(target.data, dtype=np.float64)[:n_exp]
@@ -393,7 +406,8 @@ class Objective:
         tol = self.tol
         j = ((f_t / tol.f_hz) ** 2 + np.nanmean((h_t / tol.h_cm) ** 2, axis=1)
              + np.nanmean((a_t / tol.a_cm) ** 2, axis=1)
-             + (feats["time_rms_cm"] / tol.a_cm) ** 2 + (feats["spectral_cm"] / tol.a_cm) ** 2)
+             + self.time_weight * (feats["time_rms_cm"] / tol.a_cm) ** 2
+             + (feats["spectral_cm"] / tol.a_cm) ** 2)
         good = np.isfinite(feats["model_f0_hz"]).all(axis=1) & np.isfinite(j)
         sel = idx[good]
         out.objective[sel] = j[good]
@@ -440,7 +454,7 @@ class Objective:
         g, w_len, c = diff.shape
         tol = self.tol
         time = np.zeros((g, self.lengths.n_fft, c))
-        time[:, :w_len] = diff / (tol.a_cm * np.sqrt(w_len * c))
+        time[:, :w_len] = diff * np.sqrt(self.time_weight) / (tol.a_cm * np.sqrt(w_len * c))
         h = np.where(np.isfinite(part["h_tilde_cm"]), part["h_tilde_cm"], 0.0)
         return np.concatenate([part["f_tilde_hz"][:, None] / tol.f_hz,
                                h / (tol.h_cm * np.sqrt(c)),

@@ -92,7 +92,7 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
          tol: Tolerances | None = None, budget: int | None = None, seed: int = 0,
          dt_ms: float | None = None,
          on_improve: Callable[[ParameterSet, dict, str], None] | None = None,
-         data_start: bool = False, starts: int = 1) -> TuneResult:
+         data_start: bool = False, starts: int = 1, time_weight: float = 1.0) -> TuneResult:
     """Tune `start` to `target` (cm) by `method` (thesis, global or both).
 
     Option `data_start`: first move `start` to the data-driven start (`start.py`: rest
@@ -116,6 +116,8 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     if target.data.shape[1] != 2 * start.n:
         raise SpecError(f"{target.source}: {target.data.shape[1]} channels, but the model has "
                         f"{start.n} segments per fold ({2 * start.n} channels)")
+    if not (np.isfinite(time_weight) and time_weight > 0):
+        raise SpecError(f"--time-weight: must be a finite number > 0, got {time_weight!r}")
     if starts < 1:
         raise SpecError(f"--starts: must be a positive number of global searches, got {starts}")
     if data_start and method == "thesis":
@@ -134,7 +136,7 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
         if on_improve is not None:
             on_improve(ps, row, stage)
 
-    tracker = Tracker(budget=budget, on_improve=improved)
+    tracker = Tracker(budget=budget, on_improve=improved, time_weight=time_weight)
     stages: list[StageResult] = []
     best = start
     lengths: Lengths = SETTLED if data_start else FINE
@@ -223,7 +225,7 @@ def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], trac
            lengths: Lengths = FINE) -> TuneResult:
     """The final evaluation on fine lengths (or `lengths`), the thesis' numbers,
     uncertainty and Q."""
-    obj = Objective(target, lengths, tol, Tracker(), dt_ms)
+    obj = Objective(target, lengths, tol, Tracker(time_weight=tracker.time_weight), dt_ms)
     ev = obj(Ensemble.from_sets([best]), "final", keep_aligned=True)
     # One computation: the numbers printed and `reached_tolerances` come from this same row,
     # which is the objective's own row for this member (issue 5 problems 1 and 2).
@@ -242,6 +244,7 @@ def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], trac
     report: dict[str, Any] = {
         "waveform": target.source,
         "method": method,
+        "time_weight": tracker.time_weight,
         "short_clip": bool(obj.short),
         "tolerances": {"f_hz": tol.f_hz, "h_cm": tol.h_cm, "A_cm": tol.a_cm},
         "channels": channels,
