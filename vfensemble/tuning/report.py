@@ -106,9 +106,11 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     Option `starts`: that many global searches (seeds seed, seed + 1, ...), the budget split
     evenly, the lowest J kept (`_portfolio`); the near-optimal members of all of them give
     the uncertainty. Measured on the twins (data_start, 4 starts, 8000 members, about 70 s
-    on 2 cores), Q_lr tuned / true: P1 1.215 / 1.167, U1 1.201 / 1.140, U2 1.499 / 1.199
-    (the tuned set's J is below the generating set's: Q_lr is not identified there), U4
-    2.269 / 1.667 (README, "Tuning"). Neither option is the default."""
+    on 2 cores), Q_lr tuned / true: P1 1.082 / 1.167, U1 1.201 / 1.140, U2 1.459 / 1.199,
+    U4 3.096 / 1.667 (README, "Speed", tuning). Neither option is the default.
+
+    Option `time_weight`: w of the time-domain term of J (objective module docstring) for
+    every objective of the tune, the final report included."""
     if method not in METHODS:
         raise SpecError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
     if budget is not None and budget < 1:
