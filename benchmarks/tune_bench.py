@@ -4,22 +4,12 @@ each from the nominal set. Not a test: timings on a shared machine are noisy.
 
     python benchmarks/tune_bench.py [--subjects H1,U1] [--budget 6000] [--seed 0]
 
-Measured (Q as tuned / true; code of a127977: own aligned windows, IPOP restarts; dt 0.01
-ms; 2 shared cores, another engineer's tests running; each tune from the nominal set, seed
-0, global budget 6000):
+    python benchmarks/tune_bench.py --subjects P1,U1,U2,U4 --methods global \
+        --budget 8000 --starts 4 --data-start --json benchmarks/results/tune_bench.jsonl
 
-| subject | method | members | wall s | f~ Hz | max|h~| cm | max|A~| cm | met | Q_lr | Q_ap |
-|---|---|---|---|---|---|---|---|---|---|
-| H1 | thesis | 575 | 4.0 | -0.452 | 0.0088 | 0.0049 | yes | 1.005 / 1.016 | 1.000 / 1.078 |
-| H1 | global | 5985 | 108.5 | +0.028 | 0.0070 | 0.0069 | yes | 1.241 / 1.016 | 2.530 / 1.078 |
-| P1 | thesis | 602 | 5.4 | -1.030 | 0.0109 | 0.0028 | no | 1.081 / 1.167 | 1.000 / 1.500 |
-| P1 | global | 5985 | 111.5 | +0.034 | 0.0067 | 0.0054 | yes | 1.297 / 1.167 | 1.903 / 1.500 |
-| U1 | thesis | 617 | 6.4 | +0.213 | 0.0317 | 0.0195 | no | 1.187 / 1.140 | 1.000 / 1.045 |
-| U1 | global | 5985 | 96.6 | -0.076 | 0.0293 | 0.0185 | no | 1.528 / 1.140 | 1.956 / 1.045 |
-
-A global tune of a 256 ms twin fits in the 3-minute target (97-112 s). Meeting the thesis'
-tolerances does not pin the asymmetry factors: H1 and P1 meet them with Q_lr 0.22 and 0.13
-off; those error variables (and this objective) leave Q_lr and Q_ap poorly identified.
+Results (one JSON line per tune, with the generating set's own J on the same window):
+`benchmarks/results/tune_bench.jsonl`, tabulated in the README ("Speed", tuning). On 2
+shared cores a global tune of a 256 ms twin takes 45-71 s (target 3 minutes).
 """
 
 from __future__ import annotations
