@@ -43,7 +43,11 @@ a = 1.03, P1). So each member is compared at the mass scale that matches its mea
 experiment's: simulated with oversampled edges, its first harmonic measured, the edges
 resampled at x(r t), r = f0_exp / f0_model clipped to [1/1.1, 1.1], and its masses
 reported × 1/r² (`Evaluation.values`). The narrow f0 valley of J (0.4 Hz per 0.2 % of a
-mass, P1) leaves the search, which then moves along the waveform's shape only.
+mass, P1) leaves the search, which then moves along the waveform's shape only. The RK4
+step stays dt in ms, so a stretched member and the rescaled set simulated afresh agree to
+the integration error only: for periodic twins J differs by about 1 % (P1 3.148 against
+3.208), but near a period-2 regime much more (U1: 1.37 against 2.31). The final report
+always simulates the reported set itself (`report.finish`).
 
 Members that do not sustain vibration (diverged, decaying, or with no first harmonic) get
 J = 1e4 (2 − min(p/p_exp, 1)), p the model's peak-to-peak: worse than any vibrating member,

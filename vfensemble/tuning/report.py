@@ -1,6 +1,10 @@
 """`tune(...)`: the thesis stages and/or the global search against one waveform, and the
 report of what they reached (issue 5 section 1).
 
+The global stage's row holds the numbers of its f0-profiled comparison (the member
+stretched in time, `objective` module docstring); the final row simulates the reported set
+itself, as `simulate --params` does, so the two can differ by the integration error.
+
 The final set's numbers are the search objective's own row for that set on the thesis' fine
 lengths (280 ms simulated, 256 ms of experiment, 512-point FFT on the member's own aligned
 window; shortened for a shorter waveform), under the keys `f_err_hz`, `h_err_max_cm`,
