@@ -104,10 +104,13 @@ def test_portfolio_keeps_the_start_with_the_lowest_objective_within_the_budget()
     g = rep["stages"][-1]
     starts = [a for a in g["actions"] if a.startswith("global start")]
     assert len(starts) == 3 and sum("(kept: lowest J)" in a for a in starts) == 1
-    js = [float(a.split("J ", 1)[1].split(",")[0]) for a in starts]
+    js = [float(a.split("J ", 1)[1].split(" ", 1)[0]) for a in starts]
     kept = next(i for i, a in enumerate(starts) if "kept" in a)
     assert js[kept] == min(js)
+    # The starts are judged on the set simulated itself: the final report's J.
+    assert js[kept] == pytest.approx(rep["final"]["objective"], rel=1e-3)
+    assert rep["members_evaluated"] == g["members"]
     # What the tune hands on (params.toml in the CLI) only ever gets better, whichever
-    # start is running, and ends at the kept start's best.
+    # start is running.
     assert all(b < a for a, b in zip(seen, seen[1:], strict=False))
-    assert seen[-1] == pytest.approx(g["objective"], rel=1e-9)
+    assert seen[-1] <= g["objective"] + 1e-12

@@ -200,24 +200,32 @@ def _portfolio(target: Waveform, base: ParameterSet, tol: Tolerances, tracker: T
     try:
         for k in range(starts):
             # The last search also gets what the others left unspent.
-            per = budget // starts if k < starts - 1 else budget - (tracker.members - m0)
+            # Kept back: one member per start for judging the starts' sets at the end.
+            per = ((budget - starts) // starts if k < starts - 1
+                   else budget - starts - (tracker.members - m0))
             runs.append(global_search(target, base, tol, tracker, budget=per, seed=seed + k,
                                       dt_ms=dt_ms, lengths=lengths, **g_opts))
     finally:
         tracker.on_improve = hook
     if starts == 1:
         return runs[0]
-    win = min(range(starts), key=lambda i: runs[i].row["objective"])
+    # Judged as the final report will judge the set: simulated itself, not stretched in
+    # time (the f0 profile agrees with it only to the integration error).
+    judge = Objective(target, lengths, tol, Tracker(time_weight=tracker.time_weight), dt_ms)
+    plain = judge(Ensemble.from_sets([r.best for r in runs]), "global: portfolio").objective
+    tracker.members += len(runs)
+    win = int(np.argmin(plain))
     best = runs[win]
     actions = [f"global start {k + 1} of {starts} (seed {seed + k}, {r.members} members): "
-               f"J {r.row['objective']:.4g}, Q_lr {q_factors(r.best)['Q_lr']:.4f}"
-               + (" (kept: lowest J)" if k == win else "") for k, r in enumerate(runs)]
+               f"J {plain[k]:.4g} (search {r.row['objective']:.4g}), Q_lr "
+               f"{q_factors(r.best)['Q_lr']:.4f}" + (" (kept: lowest J)" if k == win else "")
+               for k, r in enumerate(runs)]
     for r in runs:
         if r is not best and r.objective is not None and best.objective is not None:
             best.objective.archive_values += r.objective.archive_values
             best.objective.archive_j += r.objective.archive_j
     actions += [a for r in runs for a in r.actions]
-    return StageResult("global", best.best, best.row, sum(r.members for r in runs),
+    return StageResult("global", best.best, best.row, sum(r.members for r in runs) + starts,
                        sum(r.wall_s for r in runs), best.reached, actions, best.objective)
 
 
