@@ -9,7 +9,7 @@ each from the nominal set. Not a test: timings on a shared machine are noisy.
 
 Results (one JSON line per tune, with the generating set's own J on the same window):
 `benchmarks/results/tune_bench.jsonl`, tabulated in the README ("Speed", tuning). On 2
-shared cores a global tune of a 256 ms twin takes 45-71 s (target 3 minutes).
+shared cores a global tune of a 256 ms twin takes 45-91 s (target 3 minutes).
 """
 
 from __future__ import annotations

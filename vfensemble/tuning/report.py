@@ -109,7 +109,7 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
 
     Option `starts`: that many global searches (seeds seed, seed + 1, ...), the budget split
     evenly, the lowest J kept (`_portfolio`); the near-optimal members of all of them give
-    the uncertainty. Measured on the twins (data_start, 4 starts, 8000 members, about 70 s
+    the uncertainty. Measured on the twins (data_start, 4 starts, 8000 members, 75-91 s
     on 2 cores), Q_lr tuned / true: P1 1.082 / 1.167, U1 1.201 / 1.140, U2 1.459 / 1.199,
     U4 3.096 / 1.667 (README, "Speed", tuning). Neither option is the default.
 
