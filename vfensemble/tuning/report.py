@@ -197,12 +197,12 @@ def _portfolio(target: Waveform, base: ParameterSet, tol: Tolerances, tracker: T
             hook(ps, row, stage)
 
     tracker.on_improve = forward
+    # Kept back: one member per start for judging the starts' sets at the end.
+    share = budget - (starts if starts > 1 else 0)
     try:
         for k in range(starts):
             # The last search also gets what the others left unspent.
-            # Kept back: one member per start for judging the starts' sets at the end.
-            per = ((budget - starts) // starts if k < starts - 1
-                   else budget - starts - (tracker.members - m0))
+            per = share // starts if k < starts - 1 else share - (tracker.members - m0)
             runs.append(global_search(target, base, tol, tracker, budget=per, seed=seed + k,
                                       dt_ms=dt_ms, lengths=lengths, **g_opts))
     finally:
