@@ -68,7 +68,7 @@ from ..analysis.comparison import peak_to_peak_h
 from ..ensemble import Ensemble
 from ..errors import SpecError
 from ..params import ParameterSet
-from ..simulate import simulate
+from ..simulate import DEFAULT_DT_MS, simulate
 from ..waveform import Waveform
 
 PENALTY = 1e4
@@ -242,6 +242,7 @@ class Objective:
                  time_weight: float | None = None) -> None:
         self.lengths = adapt(lengths, target)
         self.fit_f0 = fit_f0
+        self._f_exp: float | None = None
         time_weight = tracker.time_weight if time_weight is None else time_weight
         if not (np.isfinite(time_weight) and time_weight > 0):
             raise SpecError(f"--time-weight: must be a finite number > 0, got {time_weight!r}")
@@ -314,8 +315,6 @@ class Objective:
     def _stretched(self, ens: Ensemble) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The f0 profile (module docstring): model edges (N, samples − skip, C) resampled
         at x(r t), the divergence flags and the stretch r (N,)."""
-        from ..simulate import DEFAULT_DT_MS
-
         dt = self.dt_ms if self.dt_ms is not None else DEFAULT_DT_MS
         decim = int(round(1000.0 / self.fs / dt))
         k = max(q for q in range(1, F0_OVERSAMPLE_MAX + 1) if decim % q == 0)
@@ -325,8 +324,10 @@ class Objective:
         fine = res.edges  # (N, M, C) at k × fs
         coarse = fine[:, ::k]
         n_w = min(self.lengths.n_fft, self.exp.shape[0])
-        f_exp = np.nanmean(interpolated_fft(self.exp[:n_w], self.fs, n_fft=self.lengths.n_fft,
-                                            axis=-2).f0_hz)
+        if self._f_exp is None:  # the experiment's mean f0, once per objective
+            self._f_exp = float(np.nanmean(interpolated_fft(
+                self.exp[:n_w], self.fs, n_fft=self.lengths.n_fft, axis=-2).f0_hz))
+        f_exp = self._f_exp
         win = coarse[:, self.skip:self.skip + n_w]
         ok = np.isfinite(win).all(axis=(1, 2)) & ~res.diverged
         f_mod = np.full(len(ens), np.nan)
