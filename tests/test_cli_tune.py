@@ -295,6 +295,11 @@ def test_map_overlay_draws_tuned_regions_and_refuses_a_folder_without_one(
     assert res.exit_code == 0, res.output
     assert f"overlay {region_out[0]}: Q_lr [" in res.stdout
     assert (tmp_path / "m" / "map.png").stat().st_size > 0
+    rec = read_recording(tmp_path / "m" / "map.rrd")
+    assert {"/plane/overlay/tuned/0/hull", "/plane/overlay/tuned/0/point"} <= set(rec)
+    label = [b.column("Points3D:labels").to_pylist()[0] for b in rec["/plane/overlay/tuned/0/point"]
+             if "Points3D:labels" in b.schema.names][0]
+    assert label == [region_out[0].name]
     bad = CliRunner().invoke(app, ["map", str(tmp_path / "sw"), "--overlay", str(h1_out[0]),
                                    "--out", str(tmp_path / "m2")], env=ENV)
     assert bad.exit_code == 2 and "--overlay" in bad.stderr and "no asymmetry_region" in \

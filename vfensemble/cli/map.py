@@ -88,7 +88,8 @@ def write_all(sp, members, out: Path, q_lr: tuple[float, float] | None = None,
         write_maps(maps, stage, tuned)
         write_maps_recording(stage / "map.rrd", maps, members, regime_names=REGIMES,
                              regime_colors=REGIME_COLORS, continuous=CONTINUOUS,
-                             summary_md="\n\n".join(t for t in maps.axis_labels if t))
+                             summary_md="\n\n".join(t for t in maps.axis_labels if t),
+                             tuned=tuned)
     cells = maps.plane.cells
     filled = cells[cells["n_members"] > 0]
     counts = members["regime"].value_counts()

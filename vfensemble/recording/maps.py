@@ -14,6 +14,9 @@ and values show on selection. Entity layout:
   sustained_fraction, f0_hz, amplitude_cm;
 - `plane/overlay/boundaries` the classifier boundaries, `plane/overlay/subjects` the 14
   thesis subjects, `plane/overlay/frame` border and ticks: shown on every plane view;
+  with `map --overlay`, `plane/overlay/tuned/<i>/inside` the grid points inside tune
+  folder i's region, `.../hull` the hull [lo, hi]² of the region and the boxes of its joint
+  pieces, `.../point` the point reported, labelled by the folder;
 - `axes/...` the same over the spec's two map axes (a unit square; ticks in axis units);
 - `members` the member table (one row per member on the `member` sequence timeline, at most
   `MAX_TABLE_ROWS`), `subjects` the subjects' table, `summary` Markdown.
@@ -142,10 +145,46 @@ def _axes_frame(m) -> Frame:
                  unit_square=True)
 
 
+TUNED_RGB = [(0, 114, 178), (213, 94, 0), (0, 158, 115), (204, 121, 167), (230, 159, 0)]
+
+
+def _box(q_lr: list[float], q_ap: list[float]) -> np.ndarray:
+    (x0, x1), (y0, y1) = q_lr, q_ap
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]], dtype=np.float64)
+
+
+def _send_tuned(rec: rr.RecordingStream, frame: Frame, tuned: list[dict]) -> None:
+    """Tune folders' regions (`tuning.region.read_tuned`) over the plane (module
+    docstring)."""
+    for i, t in enumerate(tuned):
+        rgb = TUNED_RGB[i % len(TUNED_RGB)]
+        root = f"plane/overlay/tuned/{i}"
+        name = Path(t["folder"]).name
+        pts = t["points"]
+        inside = pts[pts["inside"].astype(bool)]
+        if len(inside):
+            send_labelled_points(rec, f"{root}/inside", frame, inside["Q_lr"].to_numpy(),
+                                 inside["Q_ap"].to_numpy(), [""] * len(inside),
+                                 colors=[rgb], radius_pt=2.5)
+        reg = t["region"]
+        boxes = [_box(p["Q_lr"], p["Q_ap"]) for p in reg.get("pieces", [])
+                 if p.get("axis") == "joint"]
+        if reg.get("Q_lr") and reg.get("Q_ap"):
+            boxes.append(_box(reg["Q_lr"], reg["Q_ap"]))
+        if boxes:
+            send_lines(rec, f"{root}/hull", frame, boxes, f"{name}: region", rgb=rgb)
+        q = t.get("point") or {}
+        if "Q_lr" in q and "Q_ap" in q:
+            send_labelled_points(rec, f"{root}/point", frame, [q["Q_lr"]], [q["Q_ap"]],
+                                 [name], colors=[rgb], radius_pt=5.0)
+
+
 def write_maps_recording(path: str | Path, maps, members, *, regime_names: tuple[str, ...],
-                         regime_colors: dict, continuous, summary_md: str = "") -> Path:
+                         regime_colors: dict, continuous, summary_md: str = "",
+                         tuned: list[dict] | None = None) -> Path:
     """Write `maps` (sweep.maps.Maps) and the member table (pandas) to `path` atomically.
-    `continuous`: (quantity, label with unit, matplotlib colormap, value range or None)."""
+    `continuous`: (quantity, label with unit, matplotlib colormap, value range or None);
+    `tuned`: tune folders' regions to draw (`map --overlay`)."""
     frame = plane_frame(maps)
     with recording_file(path, maps_blueprint(maps, continuous),
                         recording_name=f"map {maps.spec_name}") as rec:
@@ -168,6 +207,7 @@ def write_maps_recording(path: str | Path, maps, members, *, regime_names: tuple
         s = maps.subjects_inside()
         send_labelled_points(rec, "plane/overlay/subjects", frame, s["Q_lr"], s["Q_ap"],
                              list(s["name"]), colors=[(0, 0, 0)])
+        _send_tuned(rec, frame, tuned or [])
         if maps.axes is not None:
             view_coordinates(rec, "axes")
             _send_maps(rec, "axes", maps.axes, _axes_frame(maps.axes), regime_names,

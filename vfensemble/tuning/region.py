@@ -76,13 +76,19 @@ NON_VIBRATING = 1e6  # χ² given to a member that does not vibrate
 # LM iterations for the seeds before the profiles (until converged, at most this many):
 # profiles around a seed that is not at its optimum wander off with the first better member.
 POLISH_ITERATIONS = 30
+# σ (log units) of the weak Gaussian prior on the asymmetry of m and k that finds the least
+# asymmetric fits (step 2b): 0.3 costs one χ² unit per coordinate 35 % off its fold/segment
+# mean, nothing against the thousands of χ² units the edges carry where they constrain.
+PRIOR_LOG_SD = 0.3
+SEPARATE_LOG = 0.5 * SPAN_LOG  # seeds closer than this on the plane share one grid
 
 
 @dataclass(frozen=True)
 class RegionSpec:
     """How `tune` computes the region: level, noise (cm; None: from the data) and where it
-    came from, grid sizes, LM iterations, member budget, and a progress hook (the CLI
-    writes region.parquet from it)."""
+    came from, grid sizes (per grid centre), LM iterations, the prior of the least
+    asymmetric seeds (log σ; 0: none), member budget, and a progress hook (the CLI writes
+    region.parquet from it)."""
 
     level: float = LEVEL
     noise_cm: float | None = None
@@ -91,6 +97,7 @@ class RegionSpec:
     n_ap: int = 7
     n_joint: int = 4
     max_iterations: int = 8
+    prior_log_sd: float = PRIOR_LOG_SD
     budget: float = np.inf
     on_progress: Callable[[Region], None] | None = None
 
@@ -166,6 +173,56 @@ def q_of(values: np.ndarray, n: int, body: str, aero: str) -> tuple[np.ndarray, 
     return np.asarray(q["Q_lr"], dtype=float), np.asarray(q["Q_ap"], dtype=float)
 
 
+def symmetrized(ps: ParameterSet) -> ParameterSet:
+    """`ps` with every cover mass m and body-cover stiffness k replaced, per layer, by its
+    geometric mean over both folds and all segments (Q_lr = Q_ap = 1; the common scale that
+    sets f0 kept): where the least asymmetric fit starts."""
+    out = {}
+    for f in ("m", "k"):
+        v = np.asarray(getattr(ps, f), dtype=np.float64)  # (fold, layer, segment)
+        mean = np.exp(np.mean(np.log(np.abs(v)), axis=(0, 2), keepdims=True))
+        out[f] = np.broadcast_to(np.sign(v) * mean, v.shape).copy()
+    return ps.replace(name=f"{ps.name or 'set'} (symmetrized)", **out)
+
+
+def asymmetry_prior(sp: Space, log_sd: float) -> Callable[[np.ndarray], np.ndarray]:
+    """Residuals (M, R) of a Gaussian prior of σ `log_sd` on the log-asymmetry of m and k
+    for points (M, D) of `sp` (whose base is symmetric, `symmetrized`): each fold/segment
+    coordinate's log-factor minus the mean over its field's coordinates, over σ."""
+    groups = [np.array([j for j, f in enumerate(sp.fields) if f == name and sp.kinds[j] == "log"])
+              for name in ("m", "k")]
+    groups = [g for g in groups if g.size > 1]
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        cols = []
+        for g in groups:
+            v = sp.lo[g] + (sp.hi[g] - sp.lo[g]) * x[:, g]
+            cols.append((v - v.mean(axis=1, keepdims=True)) / log_sd)
+        return np.concatenate(cols, axis=1) if cols else np.zeros((x.shape[0], 0))
+    return residuals
+
+
+def centres(q: np.ndarray, min_log: float = SEPARATE_LOG) -> np.ndarray:
+    """Indices of the rows of q (S, 2) (seeds' (Q_lr, Q_ap), the best fit first) that get
+    their own grids: each at least `min_log` from every earlier centre on the log plane."""
+    keep: list[int] = []
+    for i in range(q.shape[0]):
+        if np.all(np.isfinite(q[i])) and all(
+                np.hypot(*np.log(q[i] / q[j])) >= min_log for j in keep):
+            keep.append(i)
+    return np.array(keep, dtype=int)
+
+
+def merged(values: list[np.ndarray], min_log: float = 0.01) -> np.ndarray:
+    """The sorted union of grids, values closer than `min_log` (log) merged."""
+    v = np.sort(np.concatenate(values)) if values else np.zeros(0)
+    out: list[float] = []
+    for q in v:
+        if not out or np.log(q / out[-1]) >= min_log:
+            out.append(float(q))
+    return np.array(out)
+
+
 def grid(q0: float, count: int, span: float = SPAN_LOG) -> np.ndarray:
     """`count` values of Q around q0 over ±span in log Q, dense near q0 (log offsets
     span · sign(v) v², v even in [−1, 1]: a sharp optimum still gets neighbours), clipped at
@@ -192,6 +249,7 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
                    level: float = LEVEL, noise_cm: float | None = None,
                    noise_source: str = "", n_lr: int = 7, n_ap: int = 7, n_joint: int = 4,
                    span: float = SPAN_LOG, max_iterations: int = 8,
+                   prior_log_sd: float = PRIOR_LOG_SD,
                    budget: float = np.inf, time_weight: float = 1.0,
                    on_progress: Callable[[Region], None] | None = None,
                    classifier: Any = None) -> Region:
@@ -227,7 +285,10 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
         for m in range(points.shape[0]):
             cache[(int(owner[m]), points[m].tobytes())] = (float(chi[m]), float(ql[m]),
                                                            float(qa[m]), ev.values[m])
-        full = np.concatenate([r, pen_lr[:, None], pen_ap[:, None]], axis=1)
+        full = [r, pen_lr[:, None], pen_ap[:, None]]
+        if cur.get("prior") is not None:
+            full.append(cur["prior"](points))
+        full = np.concatenate(full, axis=1)
         return full, np.sum(full ** 2, axis=1)
 
     def lookup(x: np.ndarray):
@@ -304,11 +365,41 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
                  f"({win * c * white:.0f} effective samples of {win * c})")
     w = scale * white / noise_cm ** 2
 
+    # 2b. The least asymmetric fits: from every seed made symmetric (`symmetrized`), LM on
+    # χ² plus a weak prior on the asymmetry (`asymmetry_prior`), so that a direction the
+    # edges do not constrain goes back to symmetry instead of staying where the search
+    # drifted. Each is a further seed with its own grids when it lands elsewhere on the
+    # plane: the region is searched around both the best fit and the least asymmetric fit.
+    if prior_log_sd > 0:
+        sym_spaces = [space(symmetrized(s), dims) for s in seeds]
+        cache.clear()
+        cur.update(spaces=sym_spaces, w=w, t_lr=np.full(len(seeds), np.nan),
+                   t_ap=np.full(len(seeds), np.nan),
+                   prior=asymmetry_prior(sym_spaces[0], prior_log_sd))
+        sym = lm.run(np.full((len(seeds), d), 0.5), budget - (tracker.members - m0),
+                     label="least asymmetric", max_iterations=POLISH_ITERATIONS)
+        cur["prior"] = None
+        chi_y, ql_y, qa_y, vals_y = lookup(sym.x)
+        added = 0
+        for i in np.flatnonzero(np.isfinite(chi_y)):
+            seeds.append(ParameterSet.from_vector(vals_y[i], n, body, aero,
+                                                  name=f"least asymmetric {i}"))
+            spaces.append(space(seeds[-1], dims))
+            added += 1
+            notes.append(f"least asymmetric fit {i} (prior log sd {prior_log_sd:g}): Q_lr "
+                         f"{ql_y[i]:.3f}, Q_ap {qa_y[i]:.3f}, delta chi2 "
+                         f"{chi_y[i] - rss0 * white / noise_cm ** 2:+.1f} against the best fit")
+        if not added:
+            notes.append("least asymmetric fits: none vibrates")
+
     q_seed = np.array([q_of(s.to_vector()[None], n, body, aero) for s in seeds])[:, :, 0]
-    problems = ([("Q_lr", t, np.nan) for t in grid(q_seed[0, 0], n_lr, span)]
-                + [("Q_ap", np.nan, t) for t in grid(q_seed[0, 1], n_ap, span)]
-                + [("joint", a, b) for a in grid(q_seed[0, 0], n_joint, span)
-                   for b in grid(q_seed[0, 1], n_joint, span)])
+    cen = centres(q_seed)
+    g_lr = merged([grid(q_seed[c, 0], n_lr, span) for c in cen])
+    g_ap = merged([grid(q_seed[c, 1], n_ap, span) for c in cen])
+    joint = sorted({(a, b) for c in cen for a in grid(q_seed[c, 0], n_joint, span)
+                    for b in grid(q_seed[c, 1], n_joint, span)})
+    problems = ([("Q_lr", t, np.nan) for t in g_lr] + [("Q_ap", np.nan, t) for t in g_ap]
+                + [("joint", a, b) for a, b in joint])
     kind = np.array([p[0] for p in problems])
     t_lr = np.array([p[1] for p in problems], dtype=float)
     t_ap = np.array([p[2] for p in problems], dtype=float)
