@@ -69,7 +69,11 @@ def main() -> None:
                "tolerances_met": rep["final"]["reached_tolerances"],
                "objective": rep["final"]["objective"],
                "tune_s": wall - reg.wall_s, "region_s": reg.wall_s,
-               "tune_members": rep["members_evaluated"], "region_members": reg.members}
+               "tune_members": rep["members_evaluated"], "region_members": reg.members,
+               # The profiles themselves (region.parquet's columns), for the README's plots.
+               "profile": {k: [v if isinstance(v, str) else float(v) for v in col]
+                           for k, col in reg.frame()[["profile", "Q_lr", "Q_ap",
+                                                      "delta_chi2", "reached"]].items()}}
         print(f"{name} {truth['class']} {truth['Q_lr']:.3f} {fmt(reg.q_lr)} "
               f"{truth['Q_ap']:.3f} {fmt(reg.q_ap)} {int(c_lr)}{int(c_ap)} "
               f"{len(reg.pieces)} {reg.class_probabilities[truth['class']]:.3f} "

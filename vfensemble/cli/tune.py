@@ -88,7 +88,8 @@ def tune(
     subject: str = typer.Option(None, "--subject",
                                 help="Start from a Wei subject H1..U4 (case-insensitive)."),
     method: Method = typer.Option(Method.both, "--method", help="thesis, global, or both "
-                                  "(thesis, then global where the tolerances are not met)."),
+                                  "(thesis, then global where the tolerances are not met, "
+                                  "or always when the region is computed)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the global search."),
     data_start: bool = typer.Option(False, "--data-start", help="Start from rest positions, "
                                     "scalings, zeta_closed and Ps estimated from the waveform, "

@@ -11,15 +11,25 @@ inflates that σ, which widens the region: the estimate errs on the safe side.
 
 Profiles. For each value t of a grid of Q_lr values (and of Q_ap values, and jointly on a
 coarse 2-D grid), χ² is minimized over every coordinate of the search space (`space.py`)
-under the constraint Q(x) = t, imposed as a stiff residual (log Q(x) − log t) / δ,
-δ = `CONSTRAINT_LOG`; a grid point whose optimum misses its constraint by more than
-`REACHED_LOG` is marked not reached and left out. First every seed is polished on χ² alone
+under the constraint Q(x) = t, imposed as a penalty residual (log Q(x) − log t) / δ,
+δ = `CONSTRAINT_LOG`. Where χ² is steep the optimum stops short of t; it counts at the Q
+it reached, where it is the constrained optimum (any set with that Q and a lower χ² would
+have a lower penalized cost), so the profiles are read at the members' own Q, not at the
+grid values (`reached` in region.parquet says which came within `REACHED_LOG` of theirs).
+First every seed is polished on χ² alone
 (the region is only as good as the optimum it is built around); then all grid points run
 as one batched Levenberg-Marquardt (`optimizers.BatchLM`): each iteration's Jacobians of
 all grid points are one kernel launch, their trial steps another, so a region costs about
 twice its iterations in launches. Each grid point starts from the seed set nearest its
 target on the plane (the best fit and any other near-optimal sets given: look-alikes of
 other basins).
+
+Before the profiles, a path from the best fit towards symmetry (step 2b): LM on χ² plus
+a Gaussian prior on the log-asymmetry of m and k of decreasing σ (`PRIOR_PATH`), from the
+best fit and from the best fit made symmetric. Every stage's optimum is a seed, and the
+least asymmetric one within `PATH_DELTA` of the best fit centres a second set of 1-D
+grids: a direction the edges do not constrain costs nothing on the way back, so the
+region is searched between where the search drifted and symmetry.
 
 Goodness of fit: with a given noise, the best fit's χ² against χ²_dof (dof = effective
 samples − D − 1); a small p-value says the search did not reach a fit as good as the noise
@@ -64,31 +74,34 @@ from ..params import ParameterSet
 from ..waveform import Waveform
 from .objective import FINE, Lengths, Objective, Tolerances, Tracker
 from .optimizers import BatchLM
-from .space import DIMENSIONS, Space, space
+from .space import DIMENSIONS, Space, point_of, space
 
 LEVEL = 0.95
-# δ: 0.05 % off the grid value of Q costs as much as one σ of noise; a grid point more than
-# REACHED_LOG off its value is left out of the profile.
-CONSTRAINT_LOG = 5e-4
-REACHED_LOG = 5e-3
+# δ: 0.5 % off the grid value of Q costs as much as one σ of noise (a stiffer penalty
+# leaves LM ill-conditioned; a grid point that stops short counts at its own Q, module
+# docstring); the envelope counts a member for a grid point within REACHED_LOG of its value.
+CONSTRAINT_LOG = 5e-3
+REACHED_LOG = 1e-2
 SPAN_LOG = 0.3  # grids reach exp(±0.3) (×0.74..×1.35) around the best fit's Q
 NON_VIBRATING = 1e6  # χ² given to a member that does not vibrate
 # LM iterations for the seeds before the profiles (until converged, at most this many):
 # profiles around a seed that is not at its optimum wander off with the first better member.
 POLISH_ITERATIONS = 30
-# σ (log units) of the weak Gaussian prior on the asymmetry of m and k that finds the least
-# asymmetric fits (step 2b): 0.3 costs one χ² unit per coordinate 35 % off its fold/segment
-# mean, nothing against the thousands of χ² units the edges carry where they constrain.
-PRIOR_LOG_SD = 0.3
-SEPARATE_LOG = 0.5 * SPAN_LOG  # seeds closer than this on the plane share one grid
+# σ (log units) of the Gaussian priors on the asymmetry of m and k along the path to the
+# least asymmetric fits (step 2b), weakest first: 0.3 costs one χ² unit per coordinate 35 %
+# off its fold/segment mean (nothing where the edges constrain), 0.03 a hundred.
+PRIOR_PATH = (0.3, 0.1, 0.03)
+PATH_ITERATIONS = 8
+PATH_DELTA = 50.0  # χ² above the best fit within which a path point can centre grids
+SEPARATE_LOG = 0.5 * SPAN_LOG  # a second centre closer than this adds no grid
 
 
 @dataclass(frozen=True)
 class RegionSpec:
     """How `tune` computes the region: level, noise (cm; None: from the data) and where it
-    came from, grid sizes (per grid centre), LM iterations, the prior of the least
-    asymmetric seeds (log σ; 0: none), member budget, and a progress hook (the CLI writes
-    region.parquet from it)."""
+    came from, grid sizes, LM iterations, whether to search the path to the least
+    asymmetric fits (step 2b of `profile_region`), member budget, and a progress hook (the
+    CLI writes region.parquet from it)."""
 
     level: float = LEVEL
     noise_cm: float | None = None
@@ -97,7 +110,7 @@ class RegionSpec:
     n_ap: int = 7
     n_joint: int = 4
     max_iterations: int = 8
-    prior_log_sd: float = PRIOR_LOG_SD
+    least_asymmetric: bool = True
     budget: float = np.inf
     on_progress: Callable[[Region], None] | None = None
 
@@ -202,17 +215,6 @@ def asymmetry_prior(sp: Space, log_sd: float) -> Callable[[np.ndarray], np.ndarr
     return residuals
 
 
-def centres(q: np.ndarray, min_log: float = SEPARATE_LOG) -> np.ndarray:
-    """Indices of the rows of q (S, 2) (seeds' (Q_lr, Q_ap), the best fit first) that get
-    their own grids: each at least `min_log` from every earlier centre on the log plane."""
-    keep: list[int] = []
-    for i in range(q.shape[0]):
-        if np.all(np.isfinite(q[i])) and all(
-                np.hypot(*np.log(q[i] / q[j])) >= min_log for j in keep):
-            keep.append(i)
-    return np.array(keep, dtype=int)
-
-
 def merged(values: list[np.ndarray], min_log: float = 0.01) -> np.ndarray:
     """The sorted union of grids, values closer than `min_log` (log) merged."""
     v = np.sort(np.concatenate(values)) if values else np.zeros(0)
@@ -249,7 +251,7 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
                    level: float = LEVEL, noise_cm: float | None = None,
                    noise_source: str = "", n_lr: int = 7, n_ap: int = 7, n_joint: int = 4,
                    span: float = SPAN_LOG, max_iterations: int = 8,
-                   prior_log_sd: float = PRIOR_LOG_SD,
+                   least_asymmetric: bool = True,
                    budget: float = np.inf, time_weight: float = 1.0,
                    on_progress: Callable[[Region], None] | None = None,
                    classifier: Any = None) -> Region:
@@ -365,39 +367,57 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
                  f"({win * c * white:.0f} effective samples of {win * c})")
     w = scale * white / noise_cm ** 2
 
-    # 2b. The least asymmetric fits: from every seed made symmetric (`symmetrized`), LM on
-    # χ² plus a weak prior on the asymmetry (`asymmetry_prior`), so that a direction the
-    # edges do not constrain goes back to symmetry instead of staying where the search
-    # drifted. Each is a further seed with its own grids when it lands elsewhere on the
-    # plane: the region is searched around both the best fit and the least asymmetric fit.
-    if prior_log_sd > 0:
-        sym_spaces = [space(symmetrized(s), dims) for s in seeds]
-        cache.clear()
-        cur.update(spaces=sym_spaces, w=w, t_lr=np.full(len(seeds), np.nan),
-                   t_ap=np.full(len(seeds), np.nan),
-                   prior=asymmetry_prior(sym_spaces[0], prior_log_sd))
-        sym = lm.run(np.full((len(seeds), d), 0.5), budget - (tracker.members - m0),
-                     label="least asymmetric", max_iterations=POLISH_ITERATIONS)
-        cur["prior"] = None
-        chi_y, ql_y, qa_y, vals_y = lookup(sym.x)
-        added = 0
-        for i in np.flatnonzero(np.isfinite(chi_y)):
-            seeds.append(ParameterSet.from_vector(vals_y[i], n, body, aero,
-                                                  name=f"least asymmetric {i}"))
+    # 2b. The least asymmetric fits (a path from the best fit towards symmetry): LM on χ²
+    # plus a Gaussian prior on the asymmetry of m and k (`asymmetry_prior`) of decreasing
+    # σ (PRIOR_PATH), each stage from the last one's optimum, from two starts: the best fit
+    # and the best fit made symmetric (`symmetrized`). Every stage's optimum is a further
+    # seed; the least asymmetric one within PATH_DELTA of the best fit is the second centre
+    # of the grids, so that the region is searched between where the search drifted and
+    # symmetry, not only around the former: a direction the edges do not constrain costs
+    # nothing on the way back.
+    q_best = np.array([v[0] for v in q_of(seeds[0].to_vector()[None], n, body, aero)])
+    second = None
+    if least_asymmetric:
+        sym_space = space(symmetrized(seeds[0]), dims)
+        x = np.vstack([point_of(sym_space, seeds[0]), np.full(d, 0.5)])
+        path: list[tuple[float, float, float, np.ndarray]] = []
+        for sd in PRIOR_PATH:
+            cache.clear()
+            cur.update(spaces=[sym_space, sym_space], w=w, t_lr=np.full(2, np.nan),
+                       t_ap=np.full(2, np.nan), prior=asymmetry_prior(sym_space, sd))
+            res = lm.run(x, budget - (tracker.members - m0), label=f"least asymmetric "
+                         f"(prior log sd {sd:g})", max_iterations=PATH_ITERATIONS)
+            cur["prior"] = None
+            x = res.x
+            chi_y, ql_y, qa_y, vals_y = lookup(x)
+            path += [(chi_y[i], ql_y[i], qa_y[i], vals_y[i]) for i in range(2)
+                     if np.isfinite(chi_y[i])]
+            if res.reason == "member budget reached":
+                break
+        chi_ref = rss0 * white / noise_cm ** 2
+        for k, p_y in enumerate(path):
+            seeds.append(ParameterSet.from_vector(p_y[3], n, body, aero,
+                                                  name=f"least asymmetric {k}"))
             spaces.append(space(seeds[-1], dims))
-            added += 1
-            notes.append(f"least asymmetric fit {i} (prior log sd {prior_log_sd:g}): Q_lr "
-                         f"{ql_y[i]:.3f}, Q_ap {qa_y[i]:.3f}, delta chi2 "
-                         f"{chi_y[i] - rss0 * white / noise_cm ** 2:+.1f} against the best fit")
-        if not added:
-            notes.append("least asymmetric fits: none vibrates")
+        ok = [p for p in path if p[0] - chi_ref <= PATH_DELTA]
+        if ok:
+            second = min(ok, key=lambda p: np.log(p[1]) ** 2 + np.log(p[2]) ** 2)
+            notes.append(f"least asymmetric fit within delta chi2 {PATH_DELTA:g} of the best "
+                         f"fit (prior path log sd {', '.join(f'{v:g}' for v in PRIOR_PATH)}):"
+                         f" Q_lr {second[1]:.3f}, Q_ap {second[2]:.3f}, delta chi2 "
+                         f"{second[0] - chi_ref:+.1f}")
+        else:
+            notes.append(f"least asymmetric fits: none within delta chi2 {PATH_DELTA:g} of "
+                         "the best fit")
 
     q_seed = np.array([q_of(s.to_vector()[None], n, body, aero) for s in seeds])[:, :, 0]
-    cen = centres(q_seed)
-    g_lr = merged([grid(q_seed[c, 0], n_lr, span) for c in cen])
-    g_ap = merged([grid(q_seed[c, 1], n_ap, span) for c in cen])
-    joint = sorted({(a, b) for c in cen for a in grid(q_seed[c, 0], n_joint, span)
-                    for b in grid(q_seed[c, 1], n_joint, span)})
+    g_lr, g_ap = grid(q_best[0], n_lr, span), grid(q_best[1], n_ap, span)
+    if second is not None and np.hypot(np.log(second[1] / q_best[0]),
+                                       np.log(second[2] / q_best[1])) >= SEPARATE_LOG:
+        g_lr = merged([g_lr, grid(second[1], n_lr, span)])
+        g_ap = merged([g_ap, grid(second[2], n_ap, span)])
+    joint = [(a, b) for a in grid(q_best[0], n_joint, span)
+             for b in grid(q_best[1], n_joint, span)]
     problems = ([("Q_lr", t, np.nan) for t in g_lr] + [("Q_ap", np.nan, t) for t in g_ap]
                 + [("joint", a, b) for a, b in joint])
     kind = np.array([p[0] for p in problems])
@@ -489,15 +509,16 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
         miss = np.maximum(np.nan_to_num(np.abs(np.log(ql / t_lr)), nan=0.0),
                           np.nan_to_num(np.abs(np.log(qa / t_ap)), nan=0.0))
     reached = np.isfinite(chi) & (miss <= REACHED_LOG)
-    chi_min = float(min(np.min(chi[np.isfinite(chi)], initial=np.inf), chi_best))
+    valid = np.isfinite(chi)  # read at the member's own Q (module docstring)
+    chi_min = float(min(np.min(chi[valid], initial=np.inf), chi_best))
     delta = chi - chi_min
     thr = np.where(kind == "joint", th2, th1)  # the optimum (Δχ² 0) is inside either way
-    inside = reached & (delta <= thr)
+    inside = valid & (delta <= thr)
     pieces: list[dict] = []
     hull: dict[str, list[float]] = {}
-    for axis, q, t in (("Q_lr", ql, t_lr), ("Q_ap", qa, t_ap)):
-        idx = np.flatnonzero(((kind == axis) | (kind == "optimum")) & reached)
-        idx = idx[np.argsort(t[idx])]
+    for axis, q in (("Q_lr", ql), ("Q_ap", qa)):
+        idx = np.flatnonzero(((kind == axis) | (kind == "optimum")) & valid)
+        idx = idx[np.argsort(q[idx], kind="stable")]
         ax_pieces = []
         for i, j in _runs(inside[idx]):
             sel = idx[i:j + 1]
@@ -530,15 +551,15 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
                            "open": bool(any(a in (0, lrs.size - 1) or b in (0, aps.size - 1)
                                             for a, b in comp)),
                            "points": int(sel.size), "delta_chi2_min": float(delta[sel].min())})
-    weight = np.where(reached, np.exp(-0.5 * np.clip(delta, 0, None)), 0.0)
+    weight = np.where(valid, np.exp(-0.5 * np.clip(delta, 0, None)), 0.0)
     clf = classifier if classifier is not None else default_classifier()
     probs = {k: float("nan") for k in CANONICAL_CLASSES}
-    ok = reached & (weight > 0)
+    ok = valid & (weight > 0)
     if ok.any():
         p = clf.predict_proba(ql[ok], qa[ok])
         avg = (weight[ok, None] * p).sum(axis=0) / weight[ok].sum()
         probs = {str(k): float(v) for k, v in zip(clf.classes, avg, strict=True)}
-    par_ok = reached & (delta <= th1)
+    par_ok = valid & (delta <= th1)
     par_q: dict[str, float] = {}
     par = None
     if par_ok.any():

@@ -39,7 +39,8 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     Option `region`: then the region of the (Q_lr, Q_ap) plane the waveform allows
     (`region.profile_region` around the tuned set and the near-optimal sets farthest from
     it on the plane) is computed too, `TuneResult.region`, and the report leads with it
-    (`report.add_region`); the CLI's default.
+    (`report.add_region`); the CLI's default. Method both then runs the global search
+    after the thesis stages even when they reach the tolerances.
 
     Option `data_start`: first move `start` to the data-driven start (`start.py`: rest
     positions, per-fold and common scalings, ζ_closed and Ps estimated from the waveform),
@@ -95,7 +96,11 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
         stages += thesis_tune(target, start, tol, tracker, dt_ms)
         best = stages[-1].best if stages else start
     reached = bool(stages) and stages[-1].reached
-    run_global = method == "global" or (method == "both" and (data_start or not reached))
+    # With a region the thesis stages' "within tolerances" is not enough: the region is
+    # only as good as the optimum it is built around, and 1 px of noise lets the first set
+    # within ε_f, ε_h, ε_A lie far from it, so method both always hands over then.
+    run_global = method == "global" or (method == "both" and (
+        data_start or not reached or region is not None))
     if method == "thesis" and stages and not reached:
         stages[-1].actions.append("method thesis: global search not run (use --method both "
                                   "to hand over automatically)")
@@ -121,7 +126,7 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
             target, seeds, lengths=lengths, tol=tol, dims=dims, dt_ms=dt_ms,
             level=region.level, noise_cm=region.noise_cm, noise_source=region.noise_source,
             n_lr=region.n_lr, n_ap=region.n_ap, n_joint=region.n_joint,
-            max_iterations=region.max_iterations, prior_log_sd=region.prior_log_sd,
+            max_iterations=region.max_iterations, least_asymmetric=region.least_asymmetric,
             budget=region.budget,
             time_weight=time_weight, on_progress=region.on_progress)
         report.add_region(out.report, out.region)
