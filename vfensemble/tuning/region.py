@@ -37,15 +37,18 @@ allows, so the region is conditional on the basin it found (the report says so).
 
 Region at level 1 − α (default 0.95): a 1-D profile keeps the values with
 Δχ² = χ² − χ²_min ≤ χ²_1(1 − α) (3.84), the joint grid those with Δχ² ≤ χ²_2(1 − α)
-(5.99), χ²_min the smallest χ² found anywhere. Contiguous runs of kept grid values are the
-`pieces` (several when the profile rises between two basins; never merged silently), their
-ends where the quadratic through a kept value and its rejected neighbour crosses the
-threshold (`crossing`); `Q_lr`, `Q_ap` are the hulls [lo, hi] of the pieces. The profile
-value of a grid point is the smallest χ² of every member evaluated that meets its
-constraint (`envelope`), so a grid point whose LM run stalls does not set it alone.
-Residuals that are not white (the model is not the system) count as AR(1) noise of the
-best fit's lag-1 autocorrelation. A piece that reaches the end of its
-grid is `open`: the data allow more than the grid shows.
+(5.99), χ²_min the smallest χ² found anywhere. Every member evaluated after the noise is
+known (the path's, the profiles' Jacobians and trial steps) is an upper bound of both
+profiles at its own Q, so a 1-D profile is the lower envelope of all of them over its Q, in
+bins of 1 % (`lower_envelope`): a grid point whose LM run stalls does not set the profile
+alone, and the path fills the plane between the best fit and symmetry. Contiguous runs of
+kept bins are the `pieces` (several when the profile rises between two basins; never
+merged silently), their ends where the quadratic through a kept bin and its rejected
+neighbour crosses the threshold (`crossing`); `Q_lr`, `Q_ap` are the hulls [lo, hi] of the
+pieces. A joint grid point's value is the smallest χ² of every member that meets its
+constraint (`envelope`). Residuals that are not white (the model is not the system) count
+as AR(1) noise of the best fit's lag-1 autocorrelation. A piece that reaches the end of
+what was explored is `open`: the data allow more than the search shows.
 
 The point reported (`parsimonious`): the least asymmetric set the data allow (smallest
 (log Q_lr)² + (log Q_ap)² among the grid points of every profile with Δχ² within the 1-D
@@ -94,6 +97,7 @@ PRIOR_PATH = (0.3, 0.1, 0.03)
 PATH_ITERATIONS = 8
 PATH_DELTA = 50.0  # χ² above the best fit within which a path point can centre grids
 SEPARATE_LOG = 0.5 * SPAN_LOG  # a second centre closer than this adds no grid
+BIN_LOG = 0.01  # bins (log Q) of the profiles' lower envelopes
 
 
 @dataclass(frozen=True)
@@ -271,6 +275,9 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
     # What the residual function needs to know about the problems of the current LM run.
     cur: dict[str, Any] = {}
     cache: dict[tuple[int, bytes], tuple[float, float, float, np.ndarray]] = {}
+    # Every member evaluated once χ² has its final scale (χ², Q_lr, Q_ap, values): each is an
+    # upper bound of both profiles at its own Q, so all of them make the envelope.
+    store: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
     def residuals(points: np.ndarray, owner: np.ndarray, label: str
                   ) -> tuple[np.ndarray, np.ndarray]:
@@ -284,6 +291,8 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
             pen_lr = np.nan_to_num((np.log(ql) - np.log(cur["t_lr"][owner])) / CONSTRAINT_LOG)
             pen_ap = np.nan_to_num((np.log(qa) - np.log(cur["t_ap"][owner])) / CONSTRAINT_LOG)
         chi = np.where(bad, np.inf, np.sum(r ** 2, axis=1))
+        if cur.get("record"):
+            store.append((chi.copy(), ql, qa, ev.values.copy()))
         for m in range(points.shape[0]):
             cache[(int(owner[m]), points[m].tobytes())] = (float(chi[m]), float(ql[m]),
                                                            float(qa[m]), ev.values[m])
@@ -366,6 +375,7 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
     notes.append(f"best-fit residual lag-1 autocorrelation {rho1:.3f}: chi2 x {white:.3f} "
                  f"({win * c * white:.0f} effective samples of {win * c})")
     w = scale * white / noise_cm ** 2
+    cur["record"] = True
 
     # 2b. The least asymmetric fits (a path from the best fit towards symmetry): LM on χ²
     # plus a Gaussian prior on the asymmetry of m and k (`asymmetry_prior`) of decreasing
@@ -434,12 +444,16 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
 
     def summary(x: np.ndarray, complete: bool, iterations: int) -> Region:
         chi, ql, qa, vals = envelope(lookup(x))
+        m_chi, m_ql, m_qa, m_vals = (np.concatenate(a) for a in zip(*store, strict=True))
         # The best member found anywhere belongs to both profiles (Δχ² = 0 there), also
         # when it lies between grid values.
-        best_key = min(cache, key=lambda k: cache[k][0])
-        bc, bl, ba, bv = cache[best_key]
-        chi, ql, qa = np.append(chi, bc), np.append(ql, bl), np.append(qa, ba)
-        vals = np.vstack([vals, bv[None]])
+        b = int(np.argmin(m_chi))
+        bc, bl, ba, bv = m_chi[b], m_ql[b], m_qa[b], m_vals[b]
+        n_m = m_chi.size
+        chi = np.concatenate([chi, [bc], m_chi])
+        ql, qa = np.concatenate([ql, [bl], m_ql]), np.concatenate([qa, [ba], m_qa])
+        vals = np.vstack([vals, bv[None], m_vals])
+        kinds = np.concatenate([kind, ["optimum"], np.full(n_m, "member")])
         sigma, source, ref = noise_cm, noise_source, chi_best
         if from_data and bc < chi_best:
             # The profiles found a better fit than the polished seed: the noise estimate
@@ -449,8 +463,9 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
             source = noise_source.replace("of the best fit", "of the best member the "
                                           "profiles found")
             ref = chi_best * chi_best / bc
-        reg = _summarize(np.append(kind, "optimum"), np.append(t_lr, bl),
-                         np.append(t_ap, ba), ql, qa, chi, vals, ref, level,
+        reg = _summarize(kinds, np.concatenate([t_lr, [bl], np.full(n_m, np.nan)]),
+                         np.concatenate([t_ap, [ba], np.full(n_m, np.nan)]), ql, qa, chi,
+                         vals, ref, level,
                          sigma, source, complete, tracker.members - m0,
                          time.perf_counter() - t0, iterations, notes, classifier,
                          (n, body, aero))
@@ -497,10 +512,24 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
+def lower_envelope(q: np.ndarray, delta: np.ndarray, width: float = BIN_LOG) -> np.ndarray:
+    """Indices of the points that make the lower envelope of Δχ² over log q, in order of
+    q: per bin of `width` in log q, the point of smallest Δχ²."""
+    b = np.floor(np.log(q) / width).astype(np.int64)
+    order = np.lexsort((delta, b))
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = b[order][1:] != b[order][:-1]
+    return order[first]
+
+
 def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
                noise_source, complete, members, wall_s, iterations, notes, classifier,
                model) -> Region:
-    """The region of the grid points' (Q_lr, Q_ap, χ²) (module docstring)."""
+    """The region of the points' (Q_lr, Q_ap, χ²) (module docstring): grid points (kind
+    Q_lr, Q_ap, joint), the optimum and further members (kind member, no target). Each
+    1-D profile is the lower envelope of every point over its Q (`lower_envelope`); the
+    table keeps the grid points, the optimum and the members on an envelope (kind
+    envelope)."""
     from ..classify import CANONICAL_CLASSES, default_classifier
 
     th1 = float(chi2.ppf(level, 1))
@@ -516,11 +545,13 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
     inside = valid & (delta <= thr)
     pieces: list[dict] = []
     hull: dict[str, list[float]] = {}
+    on_envelope = np.zeros(kind.size, dtype=bool)
     for axis, q in (("Q_lr", ql), ("Q_ap", qa)):
-        idx = np.flatnonzero(((kind == axis) | (kind == "optimum")) & valid)
-        idx = idx[np.argsort(q[idx], kind="stable")]
+        cand = np.flatnonzero(valid)
+        idx = cand[lower_envelope(q[cand], delta[cand])]
+        on_envelope[idx] = True
         ax_pieces = []
-        for i, j in _runs(inside[idx]):
+        for i, j in _runs(delta[idx] <= th1):
             sel = idx[i:j + 1]
             lo, hi = float(q[sel].min()), float(q[sel].max())
             # The ends lie between the last kept value and its rejected neighbour.
@@ -551,6 +582,12 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
                            "open": bool(any(a in (0, lrs.size - 1) or b in (0, aps.size - 1)
                                             for a, b in comp)),
                            "points": int(sel.size), "delta_chi2_min": float(delta[sel].min())})
+    # The table: grid points, the optimum and the envelopes' members (not every member).
+    keep = (kind != "member") | on_envelope
+    kind = np.where(kind == "member", "envelope", kind)
+    kind, t_lr, t_ap, ql, qa, chi, values, delta, reached, inside = (
+        a[keep] for a in (kind, t_lr, t_ap, ql, qa, chi, values, delta, reached, inside))
+    valid = np.isfinite(chi)
     weight = np.where(valid, np.exp(-0.5 * np.clip(delta, 0, None)), 0.0)
     clf = classifier if classifier is not None else default_classifier()
     probs = {k: float("nan") for k in CANONICAL_CLASSES}
