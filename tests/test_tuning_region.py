@@ -60,15 +60,15 @@ def test_calibration_twins_carry_their_generating_set_and_true_q():
 
 
 def test_the_region_covers_the_truth_on_two_twins(healthy, paralysis, polyp):
-    """(Q_lr, Q_ap) covered on C_polyp_1; Q_lr on C_paralysis_1, Q_ap on C_healthy_1. A
-    95 % region misses now and then: C_healthy_1's Q_lr region ends at 1.0146 against a
-    true 1.0157 (its profile at 1.016 lies Δχ² 6.2 above the optimum; README, tuning)."""
-    q = json.loads((CALIBRATION_DIR / "C_polyp_1.json").read_text())
-    assert covers(polyp[1].q_lr, q["Q_lr"]) and covers(polyp[1].q_ap, q["Q_ap"])
+    """Measured from 3 % off the truth: C_polyp_1 Q_lr 1.210-1.218 (true 1.214), Q_ap
+    1.693-1.710 (1.700); C_healthy_1 Q_lr 1.009-1.022 (1.016), Q_ap 1.024-1.162 (1.078);
+    C_paralysis_1 Q_lr 1.278-1.321 (1.320: too close to an end to assert on any machine),
+    Q_ap 1.065-1.153 (1.078)."""
+    for name, (_, r) in (("C_polyp_1", polyp), ("C_healthy_1", healthy)):
+        q = json.loads((CALIBRATION_DIR / f"{name}.json").read_text())
+        assert covers(r.q_lr, q["Q_lr"]) and covers(r.q_ap, q["Q_ap"]), name
     q = json.loads((CALIBRATION_DIR / "C_paralysis_1.json").read_text())
-    assert covers(paralysis[1].q_lr, q["Q_lr"])
-    q = json.loads((CALIBRATION_DIR / "C_healthy_1.json").read_text())
-    assert covers(healthy[1].q_ap, q["Q_ap"])
+    assert covers(paralysis[1].q_ap, q["Q_ap"])
     reg = healthy[1]
     # Noise from the data: the residual of the best fit is the camera's (1 px rms plus
     # quantization, 1.04 px) to within 10 %, and white (lag-1 autocorrelation near 0).
@@ -80,8 +80,8 @@ def test_the_region_covers_the_truth_on_two_twins(healthy, paralysis, polyp):
 
 
 def test_a_sharp_optimum_gives_a_narrow_region(healthy, paralysis):
-    # Measured: Q_lr widths 0.02-0.03 (1.009-1.035 on C_healthy_1, 1.301-1.325 on
-    # C_paralysis_1); Q_ap 1.079-1.139 on C_healthy_1: the edges pin Q_lr better than Q_ap.
+    # Measured: Q_lr widths 0.013 (C_healthy_1) and 0.043 (C_paralysis_1); Q_ap 0.14 on
+    # C_healthy_1: the edges pin Q_lr better than Q_ap.
     for _, reg in (healthy, paralysis):
         assert reg.q_lr[1] - reg.q_lr[0] < 0.05
     assert paralysis[1].class_probabilities["paralysis"] > 0.9
@@ -127,3 +127,29 @@ def test_grid_is_dense_near_the_best_fit_and_stops_at_one():
 def test_bad_region_options(kw, needle):
     with pytest.raises(SpecError, match=needle):
         RegionSpec(**kw)
+
+
+def test_the_path_to_symmetry_starts_from_a_symmetric_set_of_the_same_scale():
+    from vfensemble.tuning.region import asymmetry_prior, lower_envelope, symmetrized
+    from vfensemble.tuning.report import q_factors as factors
+    from vfensemble.tuning.space import point_of, space
+
+    ps = calibration_sets()["C_polyp_1"][0]
+    sym = symmetrized(ps)
+    q = factors(sym)
+    assert q["Q_lr"] == pytest.approx(1.0) and q["Q_ap"] == pytest.approx(1.0)
+    for f in ("m", "k"):  # the geometric mean per layer, which sets f0, is kept
+        a, b = np.log(getattr(ps, f)), np.log(getattr(sym, f))
+        assert np.allclose(a.mean(axis=(0, 2)), b.mean(axis=(0, 2)))
+    sp = space(sym, MK)
+    prior = asymmetry_prior(sp, 0.1)
+    x = np.vstack([np.full(sp.dim, 0.5), point_of(sp, ps)])
+    r = prior(x)
+    assert np.allclose(r[0], 0.0)
+    # The heavy segment (right fold, medial, m x 1.7) is the prior's largest residual.
+    j = int(np.argmax(np.abs(r[1])))
+    assert sp.names[[i for i, f in enumerate(sp.fields) if f == "m"][j]] == "m_R_2"
+    # The envelope keeps the lowest point of each 1 % bin, in order of Q.
+    qv = np.array([1.0, 1.001, 1.2, 1.1, 1.102])
+    d = np.array([5.0, 1.0, 0.0, 9.0, 2.0])
+    assert list(lower_envelope(qv, d)) == [1, 4, 2]
