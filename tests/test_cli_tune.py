@@ -194,7 +194,7 @@ def test_interrupt_leaves_the_best_set_so_far(tmp_path, monkeypatch):
 
 
 CAL = "vfensemble/data/synthetic/calibration/C_paralysis_1.csv"
-SMALL_REGION = ("--region-grid", 2, "--region-iterations", 1, "--region-search", 64)
+SMALL_REGION = ("--region-grid", 2, "--region-iterations", 1)
 
 
 @pytest.fixture(scope="module")
@@ -305,14 +305,3 @@ def test_map_overlay_draws_tuned_regions_and_refuses_a_folder_without_one(
     assert bad.exit_code == 2 and "--overlay" in bad.stderr and "no asymmetry_region" in \
         bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "m2").exists()
-
-
-def test_region_search_help_states_the_default_the_search_uses():
-    from vfensemble.tuning.region import SEARCH_BUDGET, RegionSpec
-
-    res = CliRunner().invoke(app, ["tune", "--help"], env={**ENV, "COLUMNS": "200"})
-    assert res.exit_code == 0
-    assert f"default {SEARCH_BUDGET}" in " ".join(res.stdout.split())
-    assert RegionSpec().search_budget == SEARCH_BUDGET
-    bad = CliRunner().invoke(app, ["tune", CAL, "--region-search", "-1"], env=ENV)
-    assert bad.exit_code == 2 and "--region-search" in bad.stderr

@@ -25,7 +25,7 @@ def region_of(name: str, n_lr: int, n_ap: int, iterations: int):
     # The profiles start 3 % off the truth in the right fold's masses.
     seed = truth.replace(m=truth.m * np.array([1.0, 1.03])[:, None, None])
     reg = profile_region(wf, [seed], dims=MK, n_lr=n_lr, n_ap=n_ap, n_joint=0,
-                         max_iterations=iterations, search_budget=0)
+                         max_iterations=iterations)
     return wf, reg
 
 

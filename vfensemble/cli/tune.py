@@ -128,10 +128,6 @@ def tune(
                                     "(Q_lr, Q_ap); the joint grid has (N + 1) // 2 per axis."),
     region_iterations: int = typer.Option(8, "--region-iterations", help="Levenberg-"
                                           "Marquardt iterations of the profiles."),
-    # Default None: tuning.region (scipy.stats) is imported only when a tune runs.
-    region_search: int = typer.Option(None, "--region-search", help="Members of the "
-                                      "CMA-ES on the misfit before the profiles (default "
-                                      "1600; 0 skips it)."),
     out: Path = typer.Option(None, "--out", help=OUT_HELP),
 ) -> None:
     """Tune a parameter set and the region of the asymmetry plane the waveform allows;
@@ -166,10 +162,6 @@ def tune(
             raise SpecError("give only one of --noise-px and --noise-cm")
         if region_grid < 2:
             raise SpecError(f"--region-grid: must be at least 2, got {region_grid}")
-        if region_search is None:
-            region_search = RegionSpec.search_budget
-        if region_search < 0:
-            raise SpecError(f"--region-search: must be 0 or more members, got {region_search}")
         if region_iterations < 1:
             raise SpecError(f"--region-iterations: must be at least 1, got {region_iterations}")
         tol = Tolerances(tol_f, tol_h, tol_a)
@@ -181,8 +173,7 @@ def tune(
             region = RegionSpec(level=level, noise_cm=noise, noise_source=source,
                                 n_lr=region_grid, n_ap=region_grid,
                                 n_joint=(region_grid + 1) // 2,
-                                max_iterations=region_iterations,
-                                search_budget=region_search)
+                                max_iterations=region_iterations)
         from ..io import staged_outputs
         from ..kernels import init
 

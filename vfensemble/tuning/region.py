@@ -76,7 +76,7 @@ from ..errors import SpecError
 from ..params import ParameterSet
 from ..waveform import Waveform
 from .objective import FINE, Lengths, Objective, Tolerances, Tracker
-from .optimizers import CMA, BatchLM
+from .optimizers import BatchLM
 from .space import DIMENSIONS, Space, point_of, space
 
 LEVEL = 0.95
@@ -98,19 +98,13 @@ PATH_ITERATIONS = 8
 PATH_DELTA = 50.0  # χ² above the best fit within which a path point can centre grids
 SEPARATE_LOG = 0.5 * SPAN_LOG  # a second centre closer than this adds no grid
 BIN_LOG = 0.01  # bins (log Q) of the profiles' lower envelopes
-# The misfit search before the profiles (step 0): members, step in the [0, 1] coordinates
-# and population of its CMA-ES.
-SEARCH_BUDGET = 1600
-SEARCH_SIGMA = 0.1
-SEARCH_POPULATION = 16
 
 
 @dataclass(frozen=True)
 class RegionSpec:
     """How `tune` computes the region: level, noise (cm; None: from the data) and where it
-    came from, grid sizes, LM iterations, the members of the misfit search (step 0 of
-    `profile_region`; 0 skips it), whether to search the path to the least asymmetric fits
-    (step 2b), member budget, and a progress hook (the
+    came from, grid sizes, LM iterations, whether to search the path to the least
+    asymmetric fits (step 2b of `profile_region`), member budget, and a progress hook (the
     CLI writes region.parquet from it)."""
 
     level: float = LEVEL
@@ -121,7 +115,6 @@ class RegionSpec:
     n_joint: int = 4
     max_iterations: int = 8
     least_asymmetric: bool = True
-    search_budget: int = SEARCH_BUDGET
     budget: float = np.inf
     on_progress: Callable[[Region], None] | None = None
 
@@ -262,7 +255,7 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
                    level: float = LEVEL, noise_cm: float | None = None,
                    noise_source: str = "", n_lr: int = 7, n_ap: int = 7, n_joint: int = 4,
                    span: float = SPAN_LOG, max_iterations: int = 8,
-                   least_asymmetric: bool = True, search_budget: int = SEARCH_BUDGET,
+                   least_asymmetric: bool = True,
                    budget: float = np.inf, time_weight: float = 1.0,
                    on_progress: Callable[[Region], None] | None = None,
                    classifier: Any = None) -> Region:
@@ -342,42 +335,6 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
         return chi, ql, qa, vals
 
     lm = BatchLM(residuals, rtol=1e-4, max_failures=2)
-    # 0. The tune minimized J, whose peak-to-peak and harmonic terms carry the camera's
-    # noise bias; the likelihood is the misfit. CMA-ES on the misfit from the best fit
-    # (SEARCH_SIGMA, at most `search_budget` members) finds the misfit's basin near it,
-    # which the polish alone cannot leave; the tune's set stays a seed.
-    if search_budget >= 2 * SEARCH_POPULATION:
-        sp0 = space(seeds[0], dims)
-        cur.update(spaces=[sp0], w=1.0, t_lr=np.full(1, np.nan), t_ap=np.full(1, np.nan))
-
-        def misfit(x: np.ndarray, label: str) -> np.ndarray:
-            return residuals(x, np.zeros(x.shape[0], dtype=int), label)[1]
-
-        x_best = np.full(sp0.dim, 0.5)
-        f_best = float(misfit(x_best[None], "misfit search: start")[0])
-        f_start = f_best
-        es = CMA(x_best, SEARCH_SIGMA, SEARCH_POPULATION, 0)
-        used, stall = 1, 0
-        while used + SEARCH_POPULATION <= min(search_budget, budget) and stall < 30 \
-                and not es.stopped():
-            x = es.ask()
-            f = misfit(x, f"misfit search generation {es.generation + 1}")
-            f = np.where(np.isfinite(f), f, NON_VIBRATING)
-            es.tell(x, f)
-            used += x.shape[0]
-            i = int(np.argmin(f))
-            if f[i] < f_best * (1 - 1e-4):
-                f_best, x_best, stall = float(f[i]), x[i].copy(), 0
-            else:
-                stall += 1
-        if f_best < f_start:
-            vals = sp0.ensemble(x_best[None]).values[0]
-            seeds = [ParameterSet.from_vector(vals, n, body, aero, name="misfit search")
-                     ] + list(seeds)
-        notes.append(f"CMA-ES on the misfit from the tuned set ({used} members, step "
-                     f"{SEARCH_SIGMA:g}): misfit x {f_best / f_start:.3f}")
-        cache.clear()
-
     # 1. The optimum the region is built around: every seed polished on the misfit alone.
     spaces = [space(s, dims) for s in seeds]
     d = spaces[0].dim

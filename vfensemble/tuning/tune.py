@@ -127,7 +127,6 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
             level=region.level, noise_cm=region.noise_cm, noise_source=region.noise_source,
             n_lr=region.n_lr, n_ap=region.n_ap, n_joint=region.n_joint,
             max_iterations=region.max_iterations, least_asymmetric=region.least_asymmetric,
-            search_budget=region.search_budget,
             budget=region.budget,
             time_weight=time_weight, on_progress=region.on_progress)
         report.add_region(out.report, out.region)
