@@ -217,6 +217,68 @@ generate_calibration()"`.
 """
 
 
+FIXED_BODY_DIR = SYNTHETIC / "fixed_body"
+FIXED_BODY_SEED = 2006  # Wurzbacher et al. 2006, the multi-mass model
+
+
+def fixed_body_set(sid: str) -> ParameterSet:
+    """Wei subject `sid` (Appendix A, default reading) with the body fixed (x_B = 0, the
+    multi-mass model: k ties each cover mass to the ground; the body's values never enter)."""
+    return subject(sid).replace(body="fixed")
+
+
+def generate_fixed_body(out_dir: str | Path = FIXED_BODY_DIR,
+                        seed: int = FIXED_BODY_SEED) -> dict[str, str]:
+    """Write the fixed-body twins (issue 15 section 4): `make_twin` of `fixed_body_set(ID)`
+    for every subject whose fixed-body set sustains vibration (`sustains`), same camera as
+    the thesis twins, seed base `seed` + subject index; and the folder's README.
+    Returns subject -> regime of a 280 ms run (the non-sustaining ones are not written)."""
+    out_dir = Path(out_dir)
+    ids = subject_ids()
+    sets = [fixed_body_set(s) for s in ids]
+    ok, regimes = sustains(sets)
+    for i, (sid, ps) in enumerate(zip(ids, sets, strict=True)):
+        if ok[i]:
+            wf = make_twin(ps, seed + i)
+            wf.source = (f"SYNTHETIC fixed-body twin of Wei (2012) subject {sid} "
+                         "(multi-mass model, body fixed; model + camera model)")
+            wf.meta["regime_280ms"] = regimes[i]
+            write_waveform(wf, out_dir, sid, parquet=False)
+    write_text_atomic(out_dir / "README.md", fixed_body_readme(ids, ok, regimes, seed))
+    return dict(zip(ids, regimes, strict=True))
+
+
+def fixed_body_readme(ids: list[str], ok: np.ndarray, regimes: list[str], seed: int) -> str:
+    """The fixed-body folder's README: what the twins are, which subjects have none."""
+    rows = "\n".join(f"| {s} | {r} | {'`' + s + '.csv`' if o else 'not generated'} |"
+                     for s, o, r in zip(ids, ok, regimes, strict=True))
+    missing = [s for s, o in zip(ids, ok, strict=True) if not o]
+    return f"""# Fixed-body twins of the Wei (2012) subjects — SYNTHETIC DATA, NOT MEASUREMENTS
+
+Waveforms made by the model with the body fixed (x_B = 0: the multi-mass model of
+Wurzbacher et al. 2006 that the thesis compares against, the same cover, `body = "fixed"`),
+not by a camera: each `<ID>.csv` is Wei subject `<ID>`'s Appendix A set (default reading)
+with the body fixed, through the same simulation and camera model as the thesis twins of
+`../README.md` (RK4 dt {TWIN_DT_MS:g} ms at 40 kHz, {TRANSIENT_MS:g} ms onset dropped, random
+start phase, {FRAME_RATE_HZ:g} frames/s, {NOISE_PX:g} pixel rms noise, quantized to
+{pixel_cm():.7f} cm). They are the other model's twins for `benchmarks/body_vs_fixed.py`:
+on them the model with the body fixed contains the generating set, the moving-body model
+does not.
+
+The JSON sidecar holds the generating set (`params_absolute`, `simulation.body = "fixed"`),
+the seed (base {seed} + subject index) and the camera settings. Regenerate with
+`python -c "from vfensemble.tuning.twins import generate_fixed_body; generate_fixed_body()"`.
+
+| subject | regime of the 280 ms run, body fixed | file |
+|---|---|---|
+{rows}
+
+Not generated: {', '.join(missing) if missing else 'none'}. With the body fixed these sets do
+not sustain vibration (damped in the last 200 ms of a 280 ms run,
+`vfensemble.analysis.classify_regimes`), so they have no fixed-body twin.
+"""
+
+
 def generate(out_dir: str | Path = SYNTHETIC_DIR, seed: int = SEED) -> dict[str, str]:
     """Write `<ID>.csv` + `<ID>.json` for every sustaining subject and the README.
     Returns subject -> regime (the non-sustaining ones are listed, not written)."""
