@@ -95,6 +95,22 @@ def run_one(kind: str, name: str, budget: int, seed: int, tmp: Path) -> dict:
         return {**rec, "error": str(exc).splitlines()[-1].replace(f"{tmp}/", "")}
 
 
+def truth_j(kind: str, name: str) -> float:
+    """J of a twin's generating set, judged as the final report judges a tuned set (fine
+    lengths, default tolerances and time weight): the floor the 1 px camera noise and the
+    twins' finer RK4 step leave; NaN for a clip."""
+    from vfensemble.ensemble import Ensemble
+    from vfensemble.params import subject
+    from vfensemble.tuning.objective import FINE, Objective, Tolerances, Tracker
+    from vfensemble.tuning.twins import fixed_body_set
+
+    if kind == "clip":
+        return float("nan")
+    truth = subject(name) if kind == "twin" else fixed_body_set(name)
+    obj = Objective(waveform(kind, name, Path()), FINE, Tolerances(), Tracker())
+    return float(obj(Ensemble.from_sets([truth]), "truth").objective[0])
+
+
 def jobs(budgets: list[int], seeds: list[int], names: dict[str, list[str]]) -> list[tuple]:
     """(kind, name, budget, seed) in the order the comparison needs them (module docstring)."""
     out = []
@@ -149,20 +165,24 @@ def summary(records: list[dict]) -> list[dict]:
     return out
 
 
-def table(records: list[dict]) -> str:
-    """The markdown table of `summary`: medians [min, max] over the seeds."""
-    lines = ["| waveform | budget | seeds | J moving | J fixed | moving lower J | "
+def table(records: list[dict], truth: dict[tuple, float] | None = None) -> str:
+    """The markdown table of `summary`: medians [min, max] over the seeds; `truth`:
+    (kind, waveform) -> J of the generating set (`truth_j`), a column when given."""
+    truth = truth or {}
+    lines = ["| waveform | budget | seeds | J truth | J moving | J fixed | moving lower J | "
              "\\|f~\\| (Hz) moving / fixed | max\\|h~\\| (cm) moving / fixed | "
-             "max\\|A~\\| (cm) moving / fixed |", "|---|---|---|---|---|---|---|---|---|"]
+             "max\\|A~\\| (cm) moving / fixed |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in summary(records):
         label = f"{r['waveform']} ({r['kind'].replace('_', ' ')})"
+        tj = _med([truth.get((r["kind"], r["waveform"]), float("nan"))], ".3g")
+        tj = "-" if tj == "nan" else tj
         if not r["moving"]["J"]:
-            lines.append(f"| {label} | {r['budget']} | {len(r['seeds'])} | - | - | - | "
+            lines.append(f"| {label} | {r['budget']} | {len(r['seeds'])} | {tj} | - | - | - | "
                          f"{r['error']} | | |")
             continue
         m, f = r["moving"], r["fixed"]
         lines.append(
-            f"| {label} | {r['budget']} | {len(r['seeds'])} | {_span(m['J'], '.3g')} | "
+            f"| {label} | {r['budget']} | {len(r['seeds'])} | {tj} | {_span(m['J'], '.3g')} | "
             f"{_span(f['J'], '.3g')} | {r['moving_lower']}/{len(m['J'])} | "
             f"{_med(m['f_err_hz'], '.2g')} / {_med(f['f_err_hz'], '.2g')} | "
             f"{_med(m['h_err_max_cm'], '.4f')} / {_med(f['h_err_max_cm'], '.4f')} | "
@@ -206,7 +226,10 @@ def main() -> None:
                       if "error" not in rec else rec["error"])
                 print(f"[{i + 1}/{len(todo)}] {kind} {name} budget {budget} seed {seed}: "
                       f"{js} ({time.perf_counter() - t0:.0f} s)", flush=True)
-    print(table(read_records(args.json)))
+    records = read_records(args.json)
+    truth = {(k, n): truth_j(k, n) for k, n in sorted({(r["kind"], r["waveform"])
+                                                        for r in records}) if k != "clip"}
+    print(table(records, truth))
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from vfensemble.ensemble import Ensemble
 from vfensemble.params import subject, subject_ids
@@ -42,6 +43,8 @@ def test_fixed_body_generating_set_is_at_the_noise_floor_and_the_moving_one_is_n
     assert moving.within(Tolerances()).tolist() == [False]
     assert 0.8 * pixel_cm() < fixed.time_rms_cm[0] < 1.5 * pixel_cm()
     assert fixed.objective[0] < moving.objective[0]
+    # The benchmark's "J truth" column is this number.
+    assert body_vs_fixed.truth_j("fixed_twin", "H1") == pytest.approx(fixed.objective[0])
 
 
 def test_benchmark_record_and_summary_on_a_tiny_budget(tmp_path):
@@ -60,7 +63,9 @@ def test_benchmark_record_and_summary_on_a_tiny_budget(tmp_path):
     assert row["seeds"] == [0, 1, 2] and row["moving_lower"] == 2
     assert row["moving"]["f_err_hz"] == [0.5] * 3  # |f~|
     line = body_vs_fixed.table([fake(0, 1.0, 2.0), fake(1, 5.0, 3.0), fake(2, 2.0, 4.0)])
-    assert "| H1 (fixed twin) | 24 | 3 | 2 [1, 5] | 3 [2, 4] | 2/3 |" in line
+    assert "| H1 (fixed twin) | 24 | 3 | - | 2 [1, 5] | 3 [2, 4] | 2/3 |" in line
+    line = body_vs_fixed.table([fake(0, 1.0, 2.0)], {("fixed_twin", "H1"): 0.4567})
+    assert "| H1 (fixed twin) | 24 | 1 | 0.457 | 1 | 2 | 1/1 |" in line
 
 
 def test_benchmark_runs_the_honest_waveforms_first():
