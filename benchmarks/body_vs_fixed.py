@@ -190,6 +190,28 @@ def table(records: list[dict], truth: dict[tuple, float] | None = None) -> str:
     return "\n".join(lines)
 
 
+def totals(records: list[dict]) -> str:
+    """Per (kind, budget), over every (waveform, seed) run both bodies finished: in how many
+    the moving body has the lower J, the two-sided sign test's p of that count (no
+    difference: each body lower with probability 1/2), and the median of J moving / J fixed."""
+    from scipy.stats import binomtest
+
+    lines = ["| waveforms | budget | runs | moving lower J | sign test p | "
+             "median J moving / J fixed |", "|---|---|---|---|---|---|"]
+    order = {k: i for i, k in enumerate(KINDS)}
+    keys = sorted({(r["kind"], r["budget"]) for r in records if "error" not in r},
+                  key=lambda kb: (order[kb[0]], kb[1]))
+    for kind, budget in keys:
+        rs = [r for r in records if (r["kind"], r["budget"]) == (kind, budget)
+              and "error" not in r]
+        lower = sum(r["moving"]["J"] < r["fixed"]["J"] for r in rs)
+        ratio = np.median([r["moving"]["J"] / r["fixed"]["J"] for r in rs])
+        p = binomtest(lower, len(rs)).pvalue
+        lines.append(f"| {kind.replace('_', ' ')}s | {budget} | {len(rs)} | {lower} | "
+                     f"{p:.2g} | {ratio:.3g} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     from vfensemble.tuning.twins import FIXED_BODY_DIR
 
@@ -230,6 +252,8 @@ def main() -> None:
     truth = {(k, n): truth_j(k, n) for k, n in sorted({(r["kind"], r["waveform"])
                                                         for r in records}) if k != "clip"}
     print(table(records, truth))
+    print()
+    print(totals(records))
 
 
 if __name__ == "__main__":

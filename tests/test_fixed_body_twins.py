@@ -64,6 +64,9 @@ def test_benchmark_record_and_summary_on_a_tiny_budget(tmp_path):
     assert row["moving"]["f_err_hz"] == [0.5] * 3  # |f~|
     line = body_vs_fixed.table([fake(0, 1.0, 2.0), fake(1, 5.0, 3.0), fake(2, 2.0, 4.0)])
     assert "| H1 (fixed twin) | 24 | 3 | - | 2 [1, 5] | 3 [2, 4] | 2/3 |" in line
+    tot = body_vs_fixed.totals([fake(0, 1.0, 2.0), fake(1, 5.0, 3.0), fake(2, 2.0, 4.0)])
+    # 2 of 3 lower: sign test p = 1; ratios 0.5, 1.67, 0.5.
+    assert "| fixed twins | 24 | 3 | 2 | 1 | 0.5 |" in tot
     line = body_vs_fixed.table([fake(0, 1.0, 2.0)], {("fixed_twin", "H1"): 0.4567})
     assert "| H1 (fixed twin) | 24 | 1 | 0.457 | 1 | 2 | 1/1 |" in line
 
