@@ -21,9 +21,13 @@ in one record; a run already in the file is skipped, so an interrupted run resum
 in order of what the comparison needs most: fixed-body twins and clips at every budget
 first, then the moving-body twins. `--table` prints the summary of the file and runs nothing.
 
-Usage: python benchmarks/body_vs_fixed.py [--budgets 1000,4000] [--seeds 0,1,2]
+Usage: python benchmarks/body_vs_fixed.py [--budgets 1000,3000] [--seeds 0,1,2]
        [--twins H1,...] [--fixed-twins H1,...] [--clips clip0,...]
        [--json benchmarks/results/body_vs_fixed.jsonl] [--table]
+
+The shipped results: `--twins "" --budgets 1000 --seeds 0,1,2`, `--twins "" --budgets 3000
+--seeds 0,1`, then `--fixed-twins "" --clips "" --budgets 1000 --seeds 0,1,2` (about 75 min
+on 2 shared cores).
 """
 
 from __future__ import annotations
@@ -217,7 +221,7 @@ def main() -> None:
 
     shipped_fixed = ",".join(n for n in TWINS if (FIXED_BODY_DIR / f"{n}.csv").exists())
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--budgets", default="1000,4000")
+    ap.add_argument("--budgets", default="1000,3000")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--twins", default=",".join(TWINS))
     ap.add_argument("--fixed-twins", default=shipped_fixed)
