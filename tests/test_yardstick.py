@@ -79,8 +79,11 @@ def test_compare_reports_ratios(cache):
     res = ys.compare(FOLDER, sizes=(16,), repeats=2, n_steps=200)
     (entry,) = res["sizes"]
     assert len(entry["runs"]) == 2
-    for key in ("kernel_over_c", "shared_over_c", "shared_over_kernel"):
+    for key in ("kernel_over_c", "scalar_over_c", "shared_over_c", "kernel_over_scalar",
+                "shared_over_scalar"):
         assert np.isfinite(entry[key]) and entry[key] > 0
+        low, high = entry[key + "_range"]
+        assert low <= entry[key] <= high
     assert "kernel/C" in ys.format_compare(res)
 
 

@@ -10,8 +10,9 @@ its nominal value (the kernel's members get the ζ that give that b), from the s
 
 `compare()` builds the C library into a user cache folder (never into the yardstick folder),
 checks that both integrators agree on the first members over the first 50 ms, then times the
-kernel, the kernel's shared-constants variant and the C code interleaved, `repeats` times,
-and reports medians of the per-repeat ratios.
+kernel (its default form, members in SIMD lanes), its one-member-per-iteration form
+("scalar"), that form's shared-constants variant and the C code interleaved, `repeats`
+times, and reports medians of the per-repeat ratios.
 """
 
 from __future__ import annotations
@@ -38,6 +39,10 @@ DT_MS, STRIDE, N_STEPS = 0.01, 50, 28000
 CFLAGS = ("-O3", "-march=native", "-fopenmp", "-fPIC", "-shared")
 AGREE_MEMBERS, AGREE_MS, AGREE_CM = 8, 50.0, 1e-12
 WARMUP_MEMBERS = 2
+# the kernel's forms the bench times (`kernels.build`): the default (SIMD lanes), one member
+# per loop iteration, and that with shared constants (the cost of per-member generality)
+FORMS: dict[str, dict[str, Any]] = {"kernel": {}, "scalar": {"lanes": 0},
+                                    "shared": {"lanes": 0, "shared": True}}
 _FIELDS = (("c", 12), ("d", 12), ("bo", 12), ("bc", 12), ("kap", 16), ("ks", 6), ("L", 3),
            ("w", 3), ("mB", 2), ("kB", 2), ("bB", 2))
 
@@ -148,14 +153,15 @@ def run_c(lib_path: Path, m: np.ndarray, k: np.ndarray, nom: dict[str, Any], n_s
 
 
 def run_kernel(ens: Ensemble, nom: dict[str, Any], n_steps: int,
-               shared: bool = False) -> tuple[np.ndarray, float]:
-    """The Taichi kernel on the same members: edges (N, n_steps/STRIDE + 1, 6), seconds."""
+               **form: Any) -> tuple[np.ndarray, float]:
+    """The Taichi kernel (in `form`, see FORMS) on the same members: edges
+    (N, n_steps/STRIDE + 1, 6) and seconds."""
     from .kernels import run_chunk
 
     y0 = np.tile(np.asarray(nom["s0"], dtype=np.float64), (len(ens), 1))
     t0 = time.perf_counter()
     out = run_chunk(ens.values, 3, "moving", "global", y0, n_steps, STRIDE, DT_MS,
-                    n_steps // STRIDE + 1, shared=shared)
+                    n_steps // STRIDE + 1, **form)
     return out.edges, time.perf_counter() - t0
 
 
@@ -174,7 +180,8 @@ def agreement(lib_path: Path | None, nom: dict[str, Any], threads: int) -> dict[
 
 def compare(folder: Path, sizes: tuple[int, ...] = (1000, 10000), repeats: int = 3,
             threads: int | None = None, n_steps: int = N_STEPS) -> dict[str, Any]:
-    """Agreement, then interleaved timings: kernel, shared-constants kernel, C; medians."""
+    """Agreement, then interleaved timings: kernel, scalar and shared-constants kernel, C;
+    medians of the per-repeat ratios."""
     folder = Path(folder)
     nom = check_folder(folder)
     lib_path = build_library(folder)
@@ -188,27 +195,29 @@ def compare(folder: Path, sizes: tuple[int, ...] = (1000, 10000), repeats: int =
                         f"{res['agreement']['max_edge_diff_cm']:.3g} cm over the first "
                         f"{AGREE_MS:g} ms (tolerance {AGREE_CM:g} cm)")
     m, k = members(WARMUP_MEMBERS, nom)
-    run_kernel(kernel_ensemble(m, k, nom), nom, 2, shared=True)  # compile outside the timings
+    for form in FORMS.values():  # compile outside the timings
+        run_kernel(kernel_ensemble(m, k, nom), nom, 2, **form)
     for N in sizes:
         m, k = members(N, nom)
         ens = kernel_ensemble(m, k, nom)
         rows = []
         for _ in range(repeats):
-            row = {"kernel_s": run_kernel(ens, nom, n_steps)[1],
-                   "shared_s": run_kernel(ens, nom, n_steps, shared=True)[1]}
+            row = {f"{name}_s": run_kernel(ens, nom, n_steps, **form)[1]
+                   for name, form in FORMS.items()}
             if lib_path is not None:
                 row["c_s"] = run_c(lib_path, m, k, nom, n_steps, threads)[1]
             rows.append(row)
         entry: dict[str, Any] = {"n_members": N, "runs": rows}
-        for key in ("kernel_s", "shared_s", "c_s"):
-            if key in rows[0]:
-                med = float(np.median([r[key] for r in rows]))
-                entry[key.replace("_s", "_member_steps_per_s")] = N * n_steps / med
-        entry["shared_over_kernel"] = float(np.median([r["kernel_s"] / r["shared_s"]
-                                                       for r in rows]))
+        for key in rows[0]:
+            med = float(np.median([r[key] for r in rows]))
+            entry[key.replace("_s", "_member_steps_per_s")] = N * n_steps / med
+        pairs = [("kernel", "scalar"), ("shared", "scalar")]
         if lib_path is not None:
-            entry["kernel_over_c"] = float(np.median([r["c_s"] / r["kernel_s"] for r in rows]))
-            entry["shared_over_c"] = float(np.median([r["c_s"] / r["shared_s"] for r in rows]))
+            pairs += [(name, "c") for name in FORMS]
+        for fast, base in pairs:  # > 1: `fast` is faster
+            ratios = [r[f"{base}_s"] / r[f"{fast}_s"] for r in rows]
+            entry[f"{fast}_over_{base}"] = float(np.median(ratios))
+            entry[f"{fast}_over_{base}_range"] = [float(min(ratios)), float(max(ratios))]
         res["sizes"].append(entry)
     return res
 
@@ -223,15 +232,19 @@ def format_compare(res: dict[str, Any]) -> str:
         lines.append(f"agreement: edges within {a['max_edge_diff_cm']:.2g} cm of the C code "
                      f"on the first {a['members']} members over {a['ms']:g} ms "
                      f"(tolerance {a['tolerance_cm']:g})")
-    lines.append(f"{'members':>8} {'kernel M/s':>11} {'shared M/s':>11} {'C M/s':>8} "
-                 f"{'kernel/C':>9} {'shared/C':>9} {'shared/kernel':>14}")
+    nan = float("nan")
+    lines.append(f"{'members':>8} {'kernel M/s':>11} {'scalar M/s':>11} {'shared M/s':>11} "
+                 f"{'C M/s':>8} {'kernel/C':>9} {'scalar/C':>9} {'shared/C':>9} "
+                 f"{'kernel/scalar':>14} {'shared/scalar':>14}")
     for e in res["sizes"]:
-        c = e.get("c_member_steps_per_s")
-        lines.append(
-            f"{e['n_members']:>8} {e['kernel_member_steps_per_s'] / 1e6:>11.2f} "
-            f"{e['shared_member_steps_per_s'] / 1e6:>11.2f} "
-            f"{(c / 1e6 if c else float('nan')):>8.2f} "
-            f"{e.get('kernel_over_c', float('nan')):>9.2f} "
-            f"{e.get('shared_over_c', float('nan')):>9.2f} {e['shared_over_kernel']:>14.2f}")
-    lines.append("(member-steps per second; ratios > 1: the first is faster)")
+        rates = [e.get(f"{name}_member_steps_per_s", nan) / 1e6
+                 for name in ("kernel", "scalar", "shared", "c")]
+        ratios = [e.get(key, nan) for key in ("kernel_over_c", "scalar_over_c",
+                                              "shared_over_c")]
+        lines.append(f"{e['n_members']:>8} " + " ".join(f"{r:>11.2f}" for r in rates[:3])
+                     + f" {rates[3]:>8.2f} " + " ".join(f"{r:>9.2f}" for r in ratios)
+                     + f" {e['kernel_over_scalar']:>14.2f} {e['shared_over_scalar']:>14.2f}")
+    lines.append("(member-steps per second; ratios > 1: the first is faster; kernel: members "
+                 "in SIMD lanes, scalar: one member per iteration, shared: scalar with "
+                 "shared constants)")
     return "\n".join(lines)

@@ -14,6 +14,7 @@ import numpy as np
 
 from .backend import init, initialized
 from .body_cover import (
+    LANES,
     UNROLL_MAX_N,
     StateLayout,
     aero_names,
@@ -23,7 +24,7 @@ from .body_cover import (
     constants,
 )
 
-__all__ = ["UNROLL_MAX_N", "ChunkOutput", "StateLayout", "aero_names", "build",
+__all__ = ["LANES", "UNROLL_MAX_N", "ChunkOutput", "StateLayout", "aero_names", "build",
            "build_looped", "columns", "constants", "init", "initialized", "run_chunk"]
 
 SLICE_S = 0.5  # target wall time of one launch (s): no measurable loss (README, "Speed")
@@ -42,12 +43,13 @@ class ChunkOutput:
 def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
               n_steps: int, decim: int, dt_ms: float, n_samples: int, bound_cm: float = 1.0,
               want_states: bool = False, want_aero: bool = False, shared: bool = False,
-              ) -> ChunkOutput:
+              lanes: int = LANES) -> ChunkOutput:
     """Integrate members `values` (N, P) from states `y0` (N, S) for n_steps RK4 steps.
 
     The result does not depend on how the run is sliced into launches. A member that
     diverges (diverged_step >= 0) has NaN outputs from the first sample at or after that
-    step. `shared` selects the bench's shared-constants variant (see `build`). For
+    step. `lanes` and `shared` select the kernel's form (see `build`; the bench measures
+    the forms against each other; the default is the fastest). For
     n > UNROLL_MAX_N the looped kernel runs (`build_looped`: compile time independent of n).
     """
     N = values.shape[0]
@@ -62,7 +64,7 @@ def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
         status = np.full((N, 1), -1, dtype=np.int32)
         state: tuple[np.ndarray, ...] = (C, Y, F)
     else:
-        kernel = build(n, body, aero, shared)
+        kernel = build(n, body, aero, shared, lanes)
         status = np.full(N, -1, dtype=np.int32)
         state = (C, Y)
     E = np.empty((N, n_samples, 2 * n))

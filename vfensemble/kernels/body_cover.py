@@ -143,18 +143,26 @@ def _pressure():
     return pressure
 
 
-def build(n: int, body: str, aero: str, shared: bool = False):
+# Members per block of the lanes kernel. LLVM packs the lane loop into 256-bit vectors
+# (its default width on AVX-512 targets): 4 float64 lanes; 8 or 16 ran no faster and
+# compile longer (README, "Speed").
+LANES = 4
+
+
+def build(n: int, body: str, aero: str, shared: bool = False, lanes: int = LANES):
     """Compile (lazily, on first call) the integrator for one (n, body, aero).
 
-    `shared=True` is a measuring variant (the bench's cost of generality): it reads every
-    constant but the masses and the body-cover stiffnesses from member 0 instead of per
-    member, as a plain C integrator with shared parameters does.
+    `lanes` members per block run in SIMD lanes (`integrate_lanes`, the default);
+    `lanes=0` builds the one-member-per-iteration form, which the bench keeps as a
+    measuring variant, as it does `shared=True`: every constant but the masses and the
+    body-cover stiffnesses read from member 0 instead of per member, as a plain C
+    integrator with shared parameters does. Every form has the same contract.
     """
-    return _build(n, body, aero, bool(shared))
+    return _build(n, body, aero, bool(shared), int(lanes))
 
 
 @cache
-def _build(n: int, body: str, aero: str, shared: bool):
+def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
     ti = init()
     sl = StateLayout(n)
     S, V = sl.size, sl.n_pos
@@ -172,10 +180,23 @@ def _build(n: int, body: str, aero: str, shared: bool):
 
     @ti.func
     def cs(C: ti.template(), mbr, j: ti.template()):
-        """Constant column j of member mbr; member 0's in the shared variant."""
+        """Constant column j of member mbr; member 0's in the shared variant. In the lanes
+        form C is one member's constants as a local vector (mbr unused)."""
         v = 0.0
-        if ti.static(shared):
+        if ti.static(lanes):
+            v = C[j]
+        elif ti.static(shared):
             v = C[0, j]
+        else:
+            v = C[mbr, j]
+        return v
+
+    @ti.func
+    def cm(C: ti.template(), mbr, j: ti.template()):
+        """Constant column j of member mbr, per member in every variant (m and k)."""
+        v = 0.0
+        if ti.static(lanes):
+            v = C[j]
         else:
             v = C[mbr, j]
         return v
@@ -234,7 +255,7 @@ def _build(n: int, body: str, aero: str, shared: bool):
                     gi = g[la * n + i]
                     # ζ switches per mass while its segment is closed
                     b = ti.select(gi <= 0.0, cs(C, mbr, o_bc + m), cs(C, mbr, o_bo + m))
-                    spring = b * (v - vb) + C[mbr, o_k + m] * (x - xb)
+                    spring = b * (v - vb) + cm(C, mbr, o_k + m) * (x - xb)
                     x_prev = 0.0  # cartilage anchor
                     if ti.static(i > 0):
                         x_prev = y[sl.pos(f, la, i - 1)]
@@ -249,7 +270,7 @@ def _build(n: int, body: str, aero: str, shared: bool):
                     if ti.static(la == 0):  # only lower masses are driven
                         force += cs(C, mbr, o_dr + m) * p[i]
                     dy[q] = v
-                    dy[V + q] = force * C[mbr, o_im + m]
+                    dy[V + q] = force * cm(C, mbr, o_im + m)
                     fb += spring
             if ti.static(moving):
                 qb = sl.body(f)
@@ -259,23 +280,24 @@ def _build(n: int, body: str, aero: str, shared: bool):
         return dy
 
     @ti.func
-    def observe(C: ti.template(), mbr, y, E: ti.template(), s):
-        """What the camera sees (MODEL.md section 2): the edge nearest the axis."""
+    def observe(C: ti.template(), mbr, y, E: ti.template(), em, s):
+        """What the camera sees (MODEL.md section 2): the edge nearest the axis, into row
+        em of E."""
         for i in ti.static(range(n)):
             e = ti.Vector([0.0, 0.0])
             for f in ti.static(range(2)):
                 e[f] = ti.min(y[sl.pos(f, 0, i)] + cs(C, mbr, o_d + fls(f, 0, i)),
                               y[sl.pos(f, 1, i)] + cs(C, mbr, o_d + fls(f, 1, i)))
             if e[0] + e[1] > 0.0:
-                E[mbr, s, i] = -e[0]
-                E[mbr, s, n + i] = e[1]
+                E[em, s, i] = -e[0]
+                E[em, s, n + i] = e[1]
             else:
                 contact = 0.5 * (e[1] - e[0])
-                E[mbr, s, i] = contact
-                E[mbr, s, n + i] = contact
+                E[em, s, i] = contact
+                E[em, s, n + i] = contact
 
     @ti.func
-    def record_aero(C: ti.template(), mbr, y, A: ti.template(), s):
+    def record_aero(C: ti.template(), mbr, y, A: ti.template(), em, s):
         g = gaps(C, mbr, y)
         p = pressures(C, mbr, g)
         a_lo = 0.0
@@ -285,17 +307,17 @@ def _build(n: int, body: str, aero: str, shared: bool):
             L = cs(C, mbr, o_L + i)
             al = L * ti.max(g[i], 0.0)
             au = L * ti.max(g[n + i], 0.0)
-            A[mbr, s, 2 + i] = al
-            A[mbr, s, 2 + n + i] = au
-            A[mbr, s, 2 + 2 * n + i] = p[i]
+            A[em, s, 2 + i] = al
+            A[em, s, 2 + n + i] = au
+            A[em, s, 2 + 2 * n + i] = p[i]
             a_lo += al
             a_up += au
             a_min += ti.min(al, au)
-        A[mbr, s, 0] = a_lo
-        A[mbr, s, 1] = a_up
+        A[em, s, 0] = a_lo
+        A[em, s, 1] = a_up
         if ti.static(not seg_aero):
             a_min = ti.min(a_lo, a_up)
-        A[mbr, s, n_aero - 1] = a_min * ti.sqrt(2.0 * cs(C, mbr, o_ps) / RHO_AIR)  # eq. 2.14
+        A[em, s, n_aero - 1] = a_min * ti.sqrt(2.0 * cs(C, mbr, o_ps) / RHO_AIR)  # eq. 2.14
 
     @ti.kernel
     def integrate(C: ti.types.ndarray(dtype=ti.f64, ndim=2),
@@ -326,12 +348,12 @@ def _build(n: int, body: str, aero: str, shared: bool):
                     if step % decim == 0 and (step < step1 or last != 0):
                         s = step // decim
                         if s < n_out:
-                            observe(C, mbr, y, E, s)
+                            observe(C, mbr, y, E, mbr, s)
                             if want_states != 0:
                                 for j in ti.static(range(S)):
                                     X[mbr, s, j] = y[j]
                             if want_aero != 0:
-                                record_aero(C, mbr, y, A, s)
+                                record_aero(C, mbr, y, A, mbr, s)
                     if step == step1:
                         break
                     k1 = rhs(C, mbr, y)
@@ -349,7 +371,103 @@ def _build(n: int, body: str, aero: str, shared: bool):
                 for j in ti.static(range(S)):
                     Y[mbr, j] = y[j]
 
-    return integrate
+    if not lanes:
+        return integrate
+    W = lanes
+    NC = col["size"]
+    per_member = set(range(o_im, o_im + 4 * n)) | set(range(o_k, o_k + 4 * n))
+
+    @ti.kernel
+    def integrate_lanes(C: ti.types.ndarray(dtype=ti.f64, ndim=2),
+                        Y: ti.types.ndarray(dtype=ti.f64, ndim=2),
+                        E: ti.types.ndarray(dtype=ti.f64, ndim=3),
+                        X: ti.types.ndarray(dtype=ti.f64, ndim=3),
+                        A: ti.types.ndarray(dtype=ti.f64, ndim=3),
+                        status: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                        step0: ti.i32, step1: ti.i32, last: ti.i32, decim: ti.i32,
+                        dt: ti.f64, bound: ti.f64, want_states: ti.i32, want_aero: ti.i32):
+        """The contract of `integrate`, W members per block in SIMD lanes.
+
+        Each block copies its members' constants and states into local (column, lane)
+        arrays once per launch; every step then runs one lane loop whose body is the scalar
+        step of one member: LLVM vectorizes it across the lanes. Lanes past N run copies
+        of member N - 1 and write nothing; a lane that stops (status >= 0) writes its state
+        into Y at once and computes on from zeros, so it never feeds its blow-up on.
+        """
+        N = C.shape[0]
+        for blk in range((N + W - 1) // W):
+            Cl = ti.Matrix.zero(ti.f64, NC, W)
+            Yl = ti.Matrix.zero(ti.f64, S, W)
+            alive = ti.Vector.zero(ti.i32, W)
+            bad = ti.Vector.zero(ti.i32, W)
+            n_alive = 0
+            for l in range(W):
+                mbr = ti.min(blk * W + l, N - 1)
+                for j in ti.static(range(NC)):
+                    if ti.static(shared and j not in per_member):
+                        Cl[j, l] = C[0, j]
+                    else:
+                        Cl[j, l] = C[mbr, j]
+                if blk * W + l < N and status[mbr] < 0:
+                    alive[l] = 1
+                    n_alive += 1
+                    for j in ti.static(range(S)):
+                        Yl[j, l] = Y[mbr, j]
+            n_out = E.shape[1]
+            half = 0.5 * dt
+            sixth = dt / 6.0
+            step = step0
+            while n_alive > 0:
+                if step % decim == 0 and (step < step1 or last != 0):
+                    s = step // decim
+                    if s < n_out:
+                        for l in range(W):
+                            if alive[l] != 0:
+                                mbr = blk * W + l
+                                y = ti.Vector([Yl[j, l] for j in ti.static(range(S))])
+                                c = ti.Vector([Cl[j, l] for j in ti.static(range(NC))])
+                                observe(c, l, y, E, mbr, s)
+                                if want_states != 0:
+                                    for j in ti.static(range(S)):
+                                        X[mbr, s, j] = y[j]
+                                if want_aero != 0:
+                                    record_aero(c, l, y, A, mbr, s)
+                if step == step1:
+                    break
+                n_bad = 0
+                for l in range(W):  # the loop LLVM vectorizes: keep it free of branches
+                    y = ti.Vector([Yl[j, l] for j in ti.static(range(S))])
+                    c = ti.Vector([Cl[j, l] for j in ti.static(range(NC))])
+                    k1 = rhs(c, l, y)
+                    k2 = rhs(c, l, y + half * k1)
+                    k3 = rhs(c, l, y + half * k2)
+                    k4 = rhs(c, l, y + dt * k3)
+                    y = y + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                    b = 0
+                    for j in ti.static(range(V)):
+                        b |= ti.select(ti.abs(y[j]) <= bound, 0, 1)  # also catches NaN
+                    for j in ti.static(range(S)):
+                        Yl[j, l] = y[j]
+                    bad[l] = b & alive[l]
+                    n_bad += b  # a stopped lane that left the bound again is zeroed again
+                step += 1
+                if n_bad > 0:  # rare: stop the lanes that left the bound
+                    for l in range(W):
+                        if bad[l] != 0:
+                            status[blk * W + l] = step
+                            alive[l] = 0
+                            n_alive -= 1
+                            for j in ti.static(range(S)):
+                                Y[blk * W + l, j] = Yl[j, l]
+                        if alive[l] == 0:
+                            for j in ti.static(range(S)):
+                                Yl[j, l] = 0.0
+            for l in range(W):
+                if alive[l] != 0:
+                    for j in ti.static(range(S)):
+                        Y[blk * W + l, j] = Yl[j, l]
+
+    return integrate_lanes
 # prototype: appended into body_cover.py namespace
 
 
