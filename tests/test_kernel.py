@@ -149,6 +149,32 @@ def test_member_alone_equals_member_in_a_random_ensemble(rng):
     np.testing.assert_array_equal(together, alone)
 
 
+def test_lanes_and_one_member_forms_agree():
+    """The SIMD-lanes kernel (the default for n = 3) and the one-member form: the same
+    equations, the same divergence step, outputs equal but for rounding (FMA contraction
+    differs between vector and scalar code)."""
+    from vfensemble.kernels import LANES, run_chunk
+
+    good = [subject(s) for s in ("H1", "P2", "U3")]
+    bad = nominal().replace(m=np.full((2, 2, 3), 1e-6), k=np.full((2, 2, 3), 1e-6),
+                            kappa=np.zeros((2, 2, 4)), kappa_s=np.zeros((2, 3)), Ps=50.0)
+    ens = Ensemble.from_sets(good[:2] + [bad] + good[2:] + [nominal()])  # 5: not a block
+    y0 = initial_state(ens)
+    out = [run_chunk(ens.values, 3, "moving", "global", y0, 1500, 10, 0.01, 151,
+                     want_states=True, lanes=lanes) for lanes in (LANES, 0)]
+    np.testing.assert_array_equal(out[0].diverged_step, out[1].diverged_step)
+    assert list(out[0].diverged_step >= 0) == [False, False, True, False, False]
+    healthy = [0, 1, 3, 4]
+    for a, b in ((out[0].edges, out[1].edges), (out[0].states, out[1].states),
+                 (out[0].final_state, out[1].final_state)):
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+        a, b = a[healthy], b[healthy]
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.abs(b).max())
+    # the stopped member's final state is the one at which it left the bound
+    np.testing.assert_allclose(out[0].final_state[2], out[1].final_state[2], rtol=1e-6)
+    assert np.abs(out[0].final_state[2, :StateLayout(3).n_pos]).max() > 1.0
+
+
 def _energy_series(ps, y0, duration_ms=20.0, dt_ms=0.005):
     res = simulate([ps], duration_ms=duration_ms, dt_ms=dt_ms, y0=y0[None], states=True)
     ref = Reference(ps)

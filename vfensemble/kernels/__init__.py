@@ -15,6 +15,7 @@ import numpy as np
 from .backend import init, initialized
 from .body_cover import (
     LANES,
+    LANES_MAX_N,
     UNROLL_MAX_N,
     StateLayout,
     aero_names,
@@ -24,8 +25,8 @@ from .body_cover import (
     constants,
 )
 
-__all__ = ["LANES", "UNROLL_MAX_N", "ChunkOutput", "StateLayout", "aero_names", "build",
-           "build_looped", "columns", "constants", "init", "initialized", "run_chunk"]
+__all__ = ["LANES", "LANES_MAX_N", "UNROLL_MAX_N", "ChunkOutput", "StateLayout", "aero_names",
+           "build", "build_looped", "columns", "constants", "init", "initialized", "run_chunk"]
 
 SLICE_S = 0.5  # target wall time of one launch (s): no measurable loss (README, "Speed")
 FIRST_SLICE_STEPS = 16  # the first launch is short: it measures the speed
@@ -43,13 +44,13 @@ class ChunkOutput:
 def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
               n_steps: int, decim: int, dt_ms: float, n_samples: int, bound_cm: float = 1.0,
               want_states: bool = False, want_aero: bool = False, shared: bool = False,
-              lanes: int = LANES) -> ChunkOutput:
+              lanes: int | None = None) -> ChunkOutput:
     """Integrate members `values` (N, P) from states `y0` (N, S) for n_steps RK4 steps.
 
     The result does not depend on how the run is sliced into launches. A member that
     diverges (diverged_step >= 0) has NaN outputs from the first sample at or after that
     step. `lanes` and `shared` select the kernel's form (see `build`; the bench measures
-    the forms against each other; the default is the fastest). For
+    the forms against each other). For
     n > UNROLL_MAX_N the looped kernel runs (`build_looped`: compile time independent of n).
     """
     N = values.shape[0]

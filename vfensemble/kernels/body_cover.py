@@ -8,6 +8,11 @@ Launches are bounded: a call advances every member from step `step0` to `step1`,
 caller can slice a long run into launches of bounded wall time (Python only sees Ctrl-C
 between launches). The contact, pressure and damping switches are selects, not branches.
 
+Two forms of the same kernel (`build`): one member per loop iteration, and W members per
+block in SIMD lanes (the default for n <= LANES_MAX_N), where each block copies its members'
+constants and states into local arrays and every step is one branch-free loop over the lanes
+that LLVM vectorizes.
+
 State layout of one member, per fold f (0 = left, 1 = right), S = 4 (2n + 1) values:
 positions `[f*(2n+1) + l*n + i]` for layer l (0 lower, 1 upper) and segment i, the body at
 `f*(2n+1) + 2n`; velocities follow at offset 2 (2n + 1).
@@ -144,21 +149,29 @@ def _pressure():
 
 
 # Members per block of the lanes kernel. LLVM packs the lane loop into 256-bit vectors
-# (its default width on AVX-512 targets): 4 float64 lanes; 8 or 16 ran no faster and
-# compile longer (README, "Speed").
+# (its default width on AVX-512 targets): 4 float64 lanes; 8 or 16 ran no faster.
 LANES = 4
+# n up to which the lanes kernel is the default: its first compile takes about 2.5x the
+# one-member kernel's, and both grow steeply with n (README, "Speed").
+LANES_MAX_N = 3
 
 
-def build(n: int, body: str, aero: str, shared: bool = False, lanes: int = LANES):
+def default_lanes(n: int) -> int:
+    """Members per block of the kernel that runs n segments by default (0: one member per
+    loop iteration)."""
+    return LANES if n <= LANES_MAX_N else 0
+
+
+def build(n: int, body: str, aero: str, shared: bool = False, lanes: int | None = None):
     """Compile (lazily, on first call) the integrator for one (n, body, aero).
 
-    `lanes` members per block run in SIMD lanes (`integrate_lanes`, the default);
-    `lanes=0` builds the one-member-per-iteration form, which the bench keeps as a
-    measuring variant, as it does `shared=True`: every constant but the masses and the
-    body-cover stiffnesses read from member 0 instead of per member, as a plain C
-    integrator with shared parameters does. Every form has the same contract.
+    `lanes` members per block run in SIMD lanes (`integrate_lanes`); `lanes=0` builds
+    the one-member-per-iteration form; None: `default_lanes(n)`. The bench also measures
+    the other form, and `shared=True`: every constant but the masses and the body-cover
+    stiffnesses read from member 0 instead of per member, as a plain C integrator with
+    shared parameters does. Every form has the same contract.
     """
-    return _build(n, body, aero, bool(shared), int(lanes))
+    return _build(n, body, aero, bool(shared), default_lanes(n) if lanes is None else int(lanes))
 
 
 @cache
