@@ -189,7 +189,8 @@ def compare(folder: Path, sizes: tuple[int, ...] = (1000, 10000), repeats: int =
     res: dict[str, Any] = {
         "yardstick": str(folder), "gcc": lib_path is not None, "threads": threads,
         "dt_ms": DT_MS, "steps": n_steps, "repeats": repeats,
-        "agreement": agreement(lib_path, nom, threads), "sizes": []}
+        "agreement": agreement(lib_path, nom, threads), "sizes": [],
+        "load_average": {"start": os.getloadavg()[0]}}
     if res["agreement"].get("agree") is False:
         raise SpecError(f"--yardstick: the kernel and {folder}/vf_ens.c disagree by "
                         f"{res['agreement']['max_edge_diff_cm']:.3g} cm over the first "
@@ -219,13 +220,16 @@ def compare(folder: Path, sizes: tuple[int, ...] = (1000, 10000), repeats: int =
             entry[f"{fast}_over_{base}"] = float(np.median(ratios))
             entry[f"{fast}_over_{base}_range"] = [float(min(ratios)), float(max(ratios))]
         res["sizes"].append(entry)
+    res["load_average"]["end"] = os.getloadavg()[0]  # 1-minute averages: the cores are shared
     return res
 
 
 def format_compare(res: dict[str, Any]) -> str:
     a = res["agreement"]
     lines = [f"yardstick {res['yardstick']}: {res['steps']} RK4 steps at dt {res['dt_ms']:g} "
-             f"ms, {res['threads']} threads, {res['repeats']} interleaved repeats (medians)"]
+             f"ms, {res['threads']} threads, {res['repeats']} interleaved repeats (medians), "
+             f"load average {res['load_average']['start']:.1f} at the start, "
+             f"{res['load_average']['end']:.1f} at the end"]
     if not res["gcc"]:
         lines.append("gcc not found: the C yardstick was not built; the kernel alone")
     else:
