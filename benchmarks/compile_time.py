@@ -1,11 +1,13 @@
 """First-compile time of the kernels against n, and the looped kernel's speed (issue 13, §3).
 
-For each n: the wall time of the first call (compile + a 10-step launch) of the unrolled kernel
-(n <= UNROLL_MAX_N, the default there) and of the looped one, with an empty Taichi cache
-(a fresh VFENSEMBLE_CACHE), then the speed of both on the same n = 3 members, interleaved.
-An n-segment chain is the nominal cover split into n segments (as the n = 5 test case).
+For each n: the wall time of the first call (compile + a 10-step launch) of the unrolled
+kernel (n <= UNROLL_MAX_N) in its two forms, SIMD lanes ("lanes", the default for
+n <= LANES_MAX_N) and one member per loop iteration ("scalar"), and of the looped one, with an
+empty Taichi cache (a fresh VFENSEMBLE_CACHE), then the speed of the three on the same n = 3
+members, interleaved. An n-segment chain is the nominal cover split into n segments (as the
+n = 5 test case).
 
-Usage: python benchmarks/compile_time.py [--unrolled 3,5] [--looped 3,10,30]
+Usage: python benchmarks/compile_time.py [--lanes 3] [--scalar 3,5] [--looped 3,10,30]
        [--out benchmarks/results]
 Writes compile_time.json.
 """
@@ -43,7 +45,8 @@ def chain(n: int):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--unrolled", default="3,5")
+    ap.add_argument("--lanes", default="3")
+    ap.add_argument("--scalar", default="3,5")
     ap.add_argument("--looped", default="3,10,30")
     ap.add_argument("--members", type=int, default=400)
     ap.add_argument("--steps", type=int, default=2800)
@@ -59,43 +62,38 @@ def main() -> None:
     kernels.init()
     limit = kernels.UNROLL_MAX_N
 
-    def first_call(n: int, looped: bool) -> float:
-        ens = Ensemble.from_sets([chain(n)])
-        kernels.UNROLL_MAX_N = -1 if looped else 10**6
+    forms = {"lanes": (10**6, kernels.LANES), "scalar": (10**6, 0), "looped": (-1, 0)}
+
+    def run(ens, n: int, kind: str, steps: int) -> float:
+        """Seconds of one run_chunk of `ens` in form `kind`."""
+        kernels.UNROLL_MAX_N, lanes = forms[kind]
         try:
             t0 = time.perf_counter()
-            kernels.run_chunk(ens.values, n, "moving", "global", initial_state(ens), 10, 5,
-                              0.01, 3)
+            kernels.run_chunk(ens.values, n, "moving", "global", initial_state(ens), steps,
+                              50, 0.01, steps // 50 + 1, lanes=lanes)
             return time.perf_counter() - t0
         finally:
             kernels.UNROLL_MAX_N = limit
 
-    res = {"unroll_max_n": limit, "compile_s": []}
-    for kind, ns in (("unrolled", a.unrolled), ("looped", a.looped)):
-        for n in (int(x) for x in ns.split(",") if x):
-            s = first_call(n, kind == "looped")
+    res = {"unroll_max_n": limit, "lanes_max_n": kernels.LANES_MAX_N, "compile_s": []}
+    for kind in forms:
+        for n in (int(x) for x in getattr(a, kind).split(",") if x):
+            s = run(Ensemble.from_sets([chain(n)]), n, kind, 10)
             res["compile_s"].append({"kernel": kind, "n": n, "seconds": s})
             print(f"{kind:>8} n={n:<3} first call {s:7.1f} s", flush=True)
     from vfensemble.bench import bench_ensemble
 
     ens = bench_ensemble(a.members)
-    y0 = initial_state(ens)
-    rows = []
-    for _ in range(a.repeats):
-        row = {}
-        for kind, cap in (("unrolled", 10**6), ("looped", -1)):
-            kernels.UNROLL_MAX_N = cap
-            t0 = time.perf_counter()
-            kernels.run_chunk(ens.values, 3, "moving", "global", y0, a.steps, 50, 0.01,
-                              a.steps // 50 + 1)
-            row[kind + "_s"] = time.perf_counter() - t0
-        rows.append(row)
-    kernels.UNROLL_MAX_N = limit
-    res["speed_n3"] = {"members": a.members, "steps": a.steps, "runs": rows,
-                       "looped_over_unrolled": float(np.median(
-                           [r["unrolled_s"] / r["looped_s"] for r in rows]))}
-    print(f"n = 3: the looped kernel runs at {res['speed_n3']['looped_over_unrolled']:.2f} x "
-          f"the unrolled one's speed (median of {a.repeats})")
+    rows = [{kind + "_s": run(ens, 3, kind, a.steps) for kind in forms}
+            for _ in range(a.repeats)]
+    speed = {"members": a.members, "steps": a.steps, "runs": rows}
+    for kind in ("lanes", "looped"):  # > 1: faster than the scalar form
+        speed[f"{kind}_over_scalar"] = float(np.median([r["scalar_s"] / r[kind + "_s"]
+                                                        for r in rows]))
+        print(f"n = 3: the {kind} kernel runs at {speed[kind + '_over_scalar']:.2f} x the "
+              f"scalar one's speed (median of {a.repeats})")
+    res["speed_n3"] = speed
+    res["load_average_end"] = os.getloadavg()[0]
     write_json_atomic(a.out / "compile_time.json", res)
 
 
