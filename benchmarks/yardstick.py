@@ -2,8 +2,9 @@
 
 Builds ../shared/yardstick/vf_ens.c (gcc -O3 -march=native -fopenmp) into the user cache,
 checks that both integrators agree (edges within 1e-12 cm on the first 8 members over the
-first 50 ms), then times the kernel, its shared-constants variant (every constant but m and k
-read from member 0, as the C code shares them) and the C code interleaved, `--repeats` times
+first 50 ms), then times the kernel (its default form: members in SIMD lanes), its
+one-member-per-iteration form, that form's shared-constants variant (every constant but m and
+k read from member 0, as the C code shares them) and the C code interleaved, `--repeats` times
 per size, and reports medians of the per-repeat ratios (`vfensemble.yardstick.compare`).
 
 Usage: python benchmarks/yardstick.py [DIR] [--sizes 1000,10000] [--steps 28000]

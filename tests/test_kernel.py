@@ -149,6 +149,14 @@ def test_member_alone_equals_member_in_a_random_ensemble(rng):
     np.testing.assert_array_equal(together, alone)
 
 
+def test_lanes_are_the_default_on_the_cpu_for_small_n_only():
+    from vfensemble.kernels import LANES, LANES_MAX_N
+    from vfensemble.kernels.body_cover import default_lanes
+
+    assert [default_lanes(n) for n in (1, 3, 4, 5)] == [LANES, LANES, 0, 0]
+    assert LANES_MAX_N == 3 and default_lanes(3, "cuda") == 0
+
+
 def test_lanes_and_one_member_forms_agree():
     """The SIMD-lanes kernel (the default for n = 3) and the one-member form: the same
     equations, the same divergence step, outputs equal but for rounding (FMA contraction

@@ -26,7 +26,7 @@ from functools import cache
 import numpy as np
 
 from ..params import layout
-from .backend import init
+from .backend import init, initialized
 
 RHO_AIR = 1.14e-3  # g/cm^3, thesis eq. 2.14
 
@@ -156,22 +156,25 @@ LANES = 4
 LANES_MAX_N = 3
 
 
-def default_lanes(n: int) -> int:
-    """Members per block of the kernel that runs n segments by default (0: one member per
-    loop iteration)."""
-    return LANES if n <= LANES_MAX_N else 0
+def default_lanes(n: int, arch: str = "cpu") -> int:
+    """Members per block of the kernel that runs n segments on `arch` by default (0: one
+    member per loop iteration). Lanes feed a CPU's vector units; on a GPU every thread
+    already is a lane (the lanes form is not measured there)."""
+    return LANES if n <= LANES_MAX_N and arch == "cpu" else 0
 
 
 def build(n: int, body: str, aero: str, shared: bool = False, lanes: int | None = None):
     """Compile (lazily, on first call) the integrator for one (n, body, aero).
 
     `lanes` members per block run in SIMD lanes (`integrate_lanes`); `lanes=0` builds
-    the one-member-per-iteration form; None: `default_lanes(n)`. The bench also measures
-    the other form, and `shared=True`: every constant but the masses and the body-cover
-    stiffnesses read from member 0 instead of per member, as a plain C integrator with
-    shared parameters does. Every form has the same contract.
+    the one-member-per-iteration form; None: `default_lanes` of n on the initialised arch.
+    The bench also measures the other form, and `shared=True`: every constant but the
+    masses and the body-cover stiffnesses read from member 0 instead of per member, as a
+    plain C integrator with shared parameters does. Every form has the same contract.
     """
-    return _build(n, body, aero, bool(shared), default_lanes(n) if lanes is None else int(lanes))
+    if lanes is None:
+        lanes = default_lanes(n, (initialized() or ("cpu",))[0])
+    return _build(n, body, aero, bool(shared), int(lanes))
 
 
 @cache
