@@ -1,13 +1,13 @@
-"""First-compile time of the kernels against n, and the looped kernel's speed (issue 13, §3).
+"""First-compile time of the kernels against n, and their speeds (issue 13, §2 and §3).
 
 For each n: the wall time of the first call (compile + a 10-step launch) of the unrolled
 kernel (n <= UNROLL_MAX_N) in its two forms, SIMD lanes ("lanes", the default for
-n <= LANES_MAX_N) and one member per loop iteration ("scalar"), and of the looped one, with an
-empty Taichi cache (a fresh VFENSEMBLE_CACHE), then the speed of the three on the same n = 3
-members, interleaved. An n-segment chain is the nominal cover split into n segments (as the
-n = 5 test case).
+n <= LANES_MAX_N) and one member per loop iteration ("scalar"), and of the looped one, with
+an empty Taichi cache (a fresh VFENSEMBLE_CACHE), then the speed of the three on the same
+members, interleaved, at n = 3 and n = 5. An n-segment chain is the nominal cover split into
+n segments (as the n = 5 test case).
 
-Usage: python benchmarks/compile_time.py [--lanes 3] [--scalar 3,5] [--looped 3,10,30]
+Usage: python benchmarks/compile_time.py [--lanes 3,5] [--scalar 3,5] [--looped 3,10,30]
        [--out benchmarks/results]
 Writes compile_time.json.
 """
@@ -45,7 +45,7 @@ def chain(n: int):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--lanes", default="3")
+    ap.add_argument("--lanes", default="3,5")
     ap.add_argument("--scalar", default="3,5")
     ap.add_argument("--looped", default="3,10,30")
     ap.add_argument("--members", type=int, default=400)
@@ -75,7 +75,7 @@ def main() -> None:
         finally:
             kernels.UNROLL_MAX_N = limit
 
-    res = {"unroll_max_n": limit, "lanes_max_n": kernels.LANES_MAX_N, "compile_s": []}
+    res = {"unroll_max_n": limit, "lanes": kernels.LANES, "compile_s": []}
     for kind in forms:
         for n in (int(x) for x in getattr(a, kind).split(",") if x):
             s = run(Ensemble.from_sets([chain(n)]), n, kind, 10)
@@ -83,16 +83,19 @@ def main() -> None:
             print(f"{kind:>8} n={n:<3} first call {s:7.1f} s", flush=True)
     from vfensemble.bench import bench_ensemble
 
-    ens = bench_ensemble(a.members)
-    rows = [{kind + "_s": run(ens, 3, kind, a.steps) for kind in forms}
-            for _ in range(a.repeats)]
-    speed = {"members": a.members, "steps": a.steps, "runs": rows}
-    for kind in ("lanes", "looped"):  # > 1: faster than the scalar form
-        speed[f"{kind}_over_scalar"] = float(np.median([r["scalar_s"] / r[kind + "_s"]
-                                                        for r in rows]))
-        print(f"n = 3: the {kind} kernel runs at {speed[kind + '_over_scalar']:.2f} x the "
-              f"scalar one's speed (median of {a.repeats})")
-    res["speed_n3"] = speed
+    rng = np.random.default_rng(0)
+    for n in (3, 5):  # the nominal-based bench members; at n = 5, a chain with varied masses
+        ens = bench_ensemble(a.members) if n == 3 else Ensemble.from_sets(
+            [chain(n).scaled(m=f) for f in rng.uniform(0.8, 1.2, a.members)])
+        rows = [{kind + "_s": run(ens, n, kind, a.steps) for kind in forms}
+                for _ in range(a.repeats)]
+        speed = {"members": a.members, "steps": a.steps, "runs": rows}
+        for kind in ("lanes", "looped"):  # > 1: faster than the scalar form
+            speed[f"{kind}_over_scalar"] = float(np.median([r["scalar_s"] / r[kind + "_s"]
+                                                            for r in rows]))
+            print(f"n = {n}: the {kind} kernel runs at {speed[kind + '_over_scalar']:.2f} x "
+                  f"the scalar one's speed (median of {a.repeats})")
+        res[f"speed_n{n}"] = speed
     res["load_average_end"] = os.getloadavg()[0]
     write_json_atomic(a.out / "compile_time.json", res)
 

@@ -158,7 +158,7 @@ def test_lanes_are_the_default_on_the_cpu_for_small_n_only():
 
 
 def test_lanes_and_one_member_forms_agree():
-    """The SIMD-lanes kernel (the default for n = 3) and the one-member form: the same
+    """The SIMD-lanes kernel (the CPU default for n = 3) and the one-member form: the same
     equations, the same divergence step, outputs equal but for rounding (FMA contraction
     differs between vector and scalar code)."""
     from vfensemble.kernels import LANES, run_chunk

@@ -9,9 +9,9 @@ caller can slice a long run into launches of bounded wall time (Python only sees
 between launches). The contact, pressure and damping switches are selects, not branches.
 
 Two forms of the same kernel (`build`): one member per loop iteration, and W members per
-block in SIMD lanes (the default for n <= LANES_MAX_N), where each block copies its members'
-constants and states into local arrays and every step is one branch-free loop over the lanes
-that LLVM vectorizes.
+block in SIMD lanes (the default on the CPU for n <= LANES_MAX_N), where each block copies
+its members' constants and states into local arrays and every RK4 stage is one branch-free
+loop over the lanes that LLVM vectorizes.
 
 State layout of one member, per fold f (0 = left, 1 = right), S = 4 (2n + 1) values:
 positions `[f*(2n+1) + l*n + i]` for layer l (0 lower, 1 upper) and segment i, the body at
@@ -151,8 +151,8 @@ def _pressure():
 # Members per block of the lanes kernel. LLVM packs the lane loop into 256-bit vectors
 # (its default width on AVX-512 targets): 4 float64 lanes; 8 or 16 ran no faster.
 LANES = 4
-# n up to which the lanes kernel is the default: its first compile takes about 2.5x the
-# one-member kernel's, and both grow steeply with n (README, "Speed").
+# n up to which the lanes kernel is the default: 2.5x the one-member kernel's speed at
+# n = 3, but 0.72x at n = 5 (README, "Speed").
 LANES_MAX_N = 3
 
 
@@ -405,15 +405,19 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
         """The contract of `integrate`, W members per block in SIMD lanes.
 
         Each block copies its members' constants and states into local (column, lane)
-        arrays once per launch; every step then runs one lane loop whose body is the scalar
-        step of one member: LLVM vectorizes it across the lanes. Lanes past N run copies
-        of member N - 1 and write nothing; a lane that stops (status >= 0) writes its state
-        into Y at once and computes on from zeros, so it never feeds its blow-up on.
+        arrays once per launch; every RK4 stage then runs one lane loop whose body is one
+        member's right-hand side, and LLVM vectorizes it across the lanes. The stages are a
+        run-time loop so that the right-hand side is generated once, not four times: half
+        the compile time at the same speed (README). Lanes past N run copies of member
+        N - 1 and write nothing; a lane that stops (status >= 0) writes its state into Y at
+        once and computes on from zeros, so it never feeds its blow-up on.
         """
         N = C.shape[0]
         for blk in range((N + W - 1) // W):
             Cl = ti.Matrix.zero(ti.f64, NC, W)
             Yl = ti.Matrix.zero(ti.f64, S, W)
+            Kl = ti.Matrix.zero(ti.f64, S, W)  # the last RK4 stage's slopes
+            Al = ti.Matrix.zero(ti.f64, S, W)  # their weighted sum
             alive = ti.Vector.zero(ti.i32, W)
             bad = ti.Vector.zero(ti.i32, W)
             n_alive = 0
@@ -450,15 +454,20 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
                                     record_aero(c, l, y, A, mbr, s)
                 if step == step1:
                     break
+                for stage in range(4):  # classic RK4: k at y + h·(previous k)
+                    h = ti.select(stage == 0, 0.0, ti.select(stage == 3, dt, half))
+                    wk = ti.select(stage == 0 or stage == 3, 1.0, 2.0)
+                    keep = ti.select(stage == 0, 0.0, 1.0)
+                    for l in range(W):  # the loops LLVM vectorizes: keep them branch-free
+                        c = ti.Vector([Cl[j, l] for j in ti.static(range(NC))])
+                        yt = ti.Vector([Yl[j, l] + h * Kl[j, l] for j in ti.static(range(S))])
+                        k = rhs(c, l, yt)
+                        for j in ti.static(range(S)):
+                            Kl[j, l] = k[j]
+                            Al[j, l] = keep * Al[j, l] + wk * k[j]
                 n_bad = 0
-                for l in range(W):  # the loop LLVM vectorizes: keep it free of branches
-                    y = ti.Vector([Yl[j, l] for j in ti.static(range(S))])
-                    c = ti.Vector([Cl[j, l] for j in ti.static(range(NC))])
-                    k1 = rhs(c, l, y)
-                    k2 = rhs(c, l, y + half * k1)
-                    k3 = rhs(c, l, y + half * k2)
-                    k4 = rhs(c, l, y + dt * k3)
-                    y = y + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                for l in range(W):
+                    y = ti.Vector([Yl[j, l] + sixth * Al[j, l] for j in ti.static(range(S))])
                     b = 0
                     for j in ti.static(range(V)):
                         b |= ti.select(ti.abs(y[j]) <= bound, 0, 1)  # also catches NaN
@@ -478,6 +487,8 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
                         if alive[l] == 0:
                             for j in ti.static(range(S)):
                                 Yl[j, l] = 0.0
+                                Kl[j, l] = 0.0
+                                Al[j, l] = 0.0
             for l in range(W):
                 if alive[l] != 0:
                     for j in ti.static(range(S)):
