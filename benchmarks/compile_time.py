@@ -4,7 +4,7 @@ For each n: the wall time of the first call (compile + a 10-step launch) of the 
 kernel (n <= UNROLL_MAX_N) in its two forms, SIMD lanes ("lanes", the default for
 n <= LANES_MAX_N) and one member per loop iteration ("scalar"), and of the looped one, with
 an empty Taichi cache (a fresh VFENSEMBLE_CACHE), then the speed of the three on the same
-members, interleaved, at n = 3 and n = 5. An n-segment chain is the nominal cover split into
+members, interleaved, at n = 1, 3 and 5. An n-segment chain is the nominal cover split into
 n segments (as the n = 5 test case).
 
 Usage: python benchmarks/compile_time.py [--lanes 3,5] [--scalar 3,5] [--looped 3,10,30]
@@ -82,11 +82,16 @@ def main() -> None:
             res["compile_s"].append({"kernel": kind, "n": n, "seconds": s})
             print(f"{kind:>8} n={n:<3} first call {s:7.1f} s", flush=True)
     from vfensemble.bench import bench_ensemble
+    from vfensemble.params import preset
 
     rng = np.random.default_rng(0)
-    for n in (3, 5):  # the nominal-based bench members; at n = 5, a chain with varied masses
+    for n in (1, 3, 5):  # n = 3: the bench's members; n = 1 (the three-mass model) and 5 (a
+        # chain): the set with its masses varied
+        base = preset("three-mass") if n == 1 else chain(n)
         ens = bench_ensemble(a.members) if n == 3 else Ensemble.from_sets(
-            [chain(n).scaled(m=f) for f in rng.uniform(0.8, 1.2, a.members)])
+            [base.scaled(m=f) for f in rng.uniform(0.8, 1.2, a.members)])
+        for kind in forms:  # compile outside the timings
+            run(ens, n, kind, 2)
         rows = [{kind + "_s": run(ens, n, kind, a.steps) for kind in forms}
                 for _ in range(a.repeats)]
         speed = {"members": a.members, "steps": a.steps, "runs": rows}
