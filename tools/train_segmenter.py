@@ -1,20 +1,28 @@
 """Train the glottis U-Net shipped as `vfensemble/hsv/models/glottis_unet.onnx` (issue 12
 section 1). Needs the training extra: `pip install -e ".[train]"` (PyTorch, CPU is enough).
 
-    python tools/train_segmenter.py --data /path/to/bagls_dev --out glottis_unet.onnx
+    python tools/train_segmenter.py --data /path/to/bagls_dev --out glottis_unet.onnx \
+        [--init earlier.onnx|earlier.pt]
 
 Reproducible: seeded (numpy, torch), a fixed number of steps, 1 thread. Trains on the
 recordings of the development split that are not in `vfensemble.hsv.devset.HOLDOUT_IDS`;
-the held-out ones are never read here. The network input is `vfensemble.hsv.network.
-preprocess` of the augmented frame, so training and inference share one preprocessing.
+the held-out ones are never read here. One network serves both passes of `vfensemble.hsv.
+network` (locate on the whole frame, segment a crop around the candidate), so a training
+sample is either a whole frame (`--whole` of them) or a crop around the expert glottis
+(jittered in centre and size like the locating pass's boxes, some at the recording's glottis
+place on closed frames, some anywhere), resampled by the same functions as at inference
+(`preprocess`, `crop_affine`, `warp_to_input`, `standardise`), then augmented (rotation,
+flips, scale, gamma, gain, illumination gradient, blur, noise, colour-to-grey weights).
+Loss: binary cross-entropy plus a soft Dice per open sample (the score judged is per frame).
 After training the model is exported to ONNX and checked: OpenCV's `cv2.dnn` must give the
-same logits as PyTorch on a few frames (printed).
+same logits as PyTorch on a few inputs (printed).
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -23,7 +31,15 @@ import torch
 from torch import nn
 
 from vfensemble.hsv.devset import HOLDOUT_IDS, read_recording_folder, recording_folders
-from vfensemble.hsv.network import INPUT_HW, preprocess
+from vfensemble.hsv.network import (
+    CROP_GAIN,
+    CROP_MARGIN_PX,
+    INPUT_HW,
+    MIN_CROP_PX,
+    crop_affine,
+    standardise,
+    warp_to_input,
+)
 
 
 def block(c_in: int, c_out: int) -> nn.Sequential:
@@ -61,66 +77,185 @@ class UNet(nn.Module):
         return self.head(x)
 
 
-def load_split(root: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Frames (N, *INPUT_HW) grey levels and soft masks (N, *INPUT_HW) in [0, 1] of the fitting
-    part, area-resized to the network's size."""
-    h, w = INPUT_HW
-    frames, masks = [], []
+def load_onnx_weights(model: UNet, path: Path) -> None:
+    """Weights of an exported `UNet` ONNX file (its batch norms folded into the convolutions
+    by the export) into `model`: each convolution gets the folded weight, its batch norm
+    becomes the identity plus the folded bias. Train such a model with its batch norms in
+    eval mode (`freeze_norms`), so they stay the identity."""
+    import onnx
+    from onnx import numpy_helper
+
+    graph = onnx.load(str(path)).graph
+    init = {t.name: numpy_helper.to_array(t) for t in graph.initializer}
+    convs = [n for n in graph.node if n.op_type == "Conv"]
+    modules = [m for m in model.modules() if type(m) is nn.Conv2d]
+    if len(convs) != len(modules):
+        raise SystemExit(f"{path}: {len(convs)} convolutions, the UNet has {len(modules)}")
+    norms = {id(seq[i]): seq[i + 1] for seq in model.modules() if isinstance(seq, nn.Sequential)
+             for i in range(len(seq) - 1) if type(seq[i]) is nn.Conv2d}
+    with torch.no_grad():
+        for node, conv in zip(convs, modules, strict=True):
+            conv.weight.copy_(torch.from_numpy(init[node.input[1]]))
+            bias = torch.from_numpy(init[node.input[2]])
+            if id(conv) in norms:
+                bn = norms[id(conv)]
+                bn.weight.fill_(1.0)
+                bn.bias.copy_(bias)
+                bn.running_mean.zero_()
+                bn.running_var.fill_(1.0 - bn.eps)
+            else:
+                conv.bias.copy_(bias)
+        for i, up in enumerate(model.up):
+            up.weight.copy_(torch.from_numpy(init[f"up.{i}.weight"]))
+            up.bias.copy_(torch.from_numpy(init[f"up.{i}.bias"]))
+
+
+def freeze_norms(model: nn.Module) -> None:
+    """Batch norms to eval mode with fixed parameters (weights from a folded ONNX file)."""
+    for m in model.modules():
+        if isinstance(m, nn.BatchNorm2d):
+            m.eval()
+            m.weight.requires_grad_(False)
+
+
+@dataclass
+class Frame:
+    """One training frame: image (H, W) or (H, W, 3) float32, expert mask (H, W) float32, the
+    box (x0, y0, x1, y1) of its glottis (None when closed) and of its recording's glottis."""
+
+    image: np.ndarray
+    mask: np.ndarray
+    box: tuple[float, float, float, float] | None
+    place: tuple[float, float, float, float]
+
+
+def box_of(mask: np.ndarray) -> tuple[float, float, float, float] | None:
+    ys, xs = np.nonzero(mask)
+    if not ys.size:
+        return None
+    return float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)
+
+
+def load_split(root: Path) -> list[Frame]:
+    """The frames of the fitting part at native size; colour recordings keep their colour
+    (turned grey with random weights when sampled)."""
+    out = []
     for folder in recording_folders(root):
         if int(folder.name.rsplit("_", 1)[-1]) in HOLDOUT_IDS:
             continue
         rec = read_recording_folder(folder)
-        for f, m in zip(rec.frames, rec.masks, strict=True):
-            frames.append(cv2.resize(f, (w, h), interpolation=cv2.INTER_AREA))
-            masks.append(cv2.resize(m.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA))
-    return np.stack(frames), np.stack(masks)
+        place = box_of(rec.masks.any(axis=0))
+        files = sorted((p for p in folder.iterdir() if p.suffix in (".jpg", ".png")
+                        and not p.stem.endswith("_seg")), key=lambda p: (len(p.stem), p.stem))
+        for f, m, file in zip(rec.frames, rec.masks, files, strict=True):
+            image = f
+            colour = cv2.imread(str(file), cv2.IMREAD_COLOR).astype(np.float32)
+            if np.abs(colour[..., 0] - colour[..., 2]).mean() > 1.0:
+                image = colour
+            out.append(Frame(image, m.astype(np.float32), box_of(m), place))
+    return out
 
 
-def augment(frame: np.ndarray, mask: np.ndarray, rng: np.random.Generator
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """Random flips, affine warp (rotation, anisotropic scale, shift: cameras differ in size,
-    aspect and orientation) and grey-level changes (gain, gamma, blur, noise)."""
-    h, w = frame.shape
-    if rng.random() < 0.5:
-        frame, mask = frame[:, ::-1], mask[:, ::-1]
-    if rng.random() < 0.3:
-        frame, mask = frame[::-1], mask[::-1]
-    angle = rng.uniform(-25, 25)
-    sx, sy = np.exp(rng.uniform(-0.35, 0.35, size=2))
-    a = cv2.getRotationMatrix2D((w / 2, h / 2), angle, 1.0)
-    a[:, :2] = a[:, :2] @ np.diag([sx, sy])
-    a[:, 2] += (np.array([w / 2, h / 2]) - a[:, :2] @ np.array([w / 2, h / 2])
-                + rng.uniform(-0.15, 0.15, size=2) * (w, h))
-    frame = cv2.warpAffine(np.ascontiguousarray(frame), a, (w, h), flags=cv2.INTER_LINEAR,
+def grey(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    if image.ndim == 2:
+        return image
+    w = rng.dirichlet([4.0, 4.0, 4.0])
+    return (image @ w).astype(np.float32)
+
+
+def sample(fr: Frame, rng: np.random.Generator, whole: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(input image before standardising, target) of `INPUT_HW` from one frame: the whole
+    frame as the locating pass sees it, or a crop as the segmenting pass sees it, with
+    random rotation, flips and scale."""
+    image = grey(fr.image, rng)
+    rows, cols = fr.mask.shape
+    h, w = INPUT_HW
+    if whole:
+        image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)  # as `preprocess`
+        mask = cv2.resize(fr.mask, (w, h), interpolation=cv2.INTER_AREA)
+        center, scale = np.array([w / 2, h / 2]), 1.0
+        base = np.eye(3)
+    else:
+        u = rng.random()
+        if fr.box is not None and u < 0.85:
+            x0, y0, x1, y1 = fr.box
+            gain = rng.uniform(0.75, 1.45) * CROP_GAIN
+        elif u < 0.92:
+            x0, y0, x1, y1 = fr.place
+            gain = rng.uniform(0.3, 1.2) * CROP_GAIN
+        else:  # anywhere: what a wrong candidate of the locating pass would give
+            cx, cy = rng.uniform(0, cols), rng.uniform(0, rows)
+            half = rng.uniform(10, max(rows, cols) / 2)
+            x0, y0, x1, y1 = cx - half, cy - half, cx + half, cy + half
+            gain = CROP_GAIN
+        side = max(MIN_CROP_PX * rng.uniform(0.8, 1.25),
+                   gain * max(x1 - x0, y1 - y0) + CROP_MARGIN_PX * rng.uniform(0.5, 1.5))
+        c = np.array([(x0 + x1) / 2, (y0 + y1) / 2]) + rng.normal(0, 0.1 * side, size=2)
+        base = np.vstack([crop_affine(tuple(c), side), [0, 0, 1]])
+        mask = fr.mask
+        center, scale = np.array([w / 2, h / 2]), 1.0
+    # Rotation, anisotropic scale, flips and shift about the input's centre, after `base`.
+    angle = np.deg2rad(rng.uniform(-25, 25))
+    s = np.exp(rng.uniform(-0.3, 0.3, size=2)) * scale
+    flip = np.diag([-1.0 if rng.random() < 0.5 else 1.0, -1.0 if rng.random() < 0.3 else 1.0])
+    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    lin = rot @ np.diag(s) @ flip
+    shift = rng.uniform(-0.1, 0.1, size=2) * (w, h) if whole else np.zeros(2)
+    aug = np.eye(3)
+    aug[:2, :2] = lin
+    aug[:2, 2] = center - lin @ center + shift
+    affine = (aug @ base)[:2]
+    if whole:
+        x = cv2.warpAffine(image, affine, (w, h), flags=cv2.INTER_LINEAR,
                            borderMode=cv2.BORDER_REFLECT)
-    mask = cv2.warpAffine(np.ascontiguousarray(mask), a, (w, h), flags=cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_REFLECT)
-    x = np.clip(frame / 255.0, 0, 1) ** np.exp(rng.uniform(-0.5, 0.5))
-    x = x * rng.uniform(0.5, 1.5) + rng.uniform(-0.2, 0.2)
+        y = cv2.warpAffine(mask, affine, (w, h), flags=cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REFLECT)
+    else:
+        x = warp_to_input(image, affine)
+        y = warp_to_input(mask, affine)
+    return intensity(x, rng), y
+
+
+def intensity(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Grey-level changes: gamma, gain and offset (with clipping), a linear illumination
+    gradient, blur, noise."""
+    h, w = x.shape
+    x = np.clip(x / 255.0, 0, 1) ** np.exp(rng.uniform(-0.5, 0.5))
+    yy, xx = np.mgrid[-0.5:0.5:h * 1j, -0.5:0.5:w * 1j]
+    x = x * (1 + rng.uniform(-0.5, 0.5) * xx + rng.uniform(-0.5, 0.5) * yy)
+    x = np.clip(x * rng.uniform(0.6, 1.5) + rng.uniform(-0.1, 0.1), 0, 1.2)
     if rng.random() < 0.3:
-        x = cv2.GaussianBlur(x.astype(np.float32), (0, 0), rng.uniform(0.5, 1.5))
-    x = x + rng.normal(0, rng.uniform(0, 0.04), size=x.shape)
-    return (x * 255.0).astype(np.float32), mask
+        x = cv2.GaussianBlur(x.astype(np.float32), (0, 0), rng.uniform(0.5, 1.8))
+    x = x + rng.normal(0, rng.uniform(0, 0.05), size=x.shape)
+    return (x * 255.0).astype(np.float32)
 
 
 def loss_fn(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Binary cross-entropy plus a soft Dice over the batch (the score that is judged)."""
+    """Binary cross-entropy plus a soft Dice per sample with a glottis (the score judged is
+    per frame, so a small glottis weighs as much as a large one)."""
     bce = nn.functional.binary_cross_entropy_with_logits(logits, target)
     p = torch.sigmoid(logits)
-    dice = 1 - (2 * (p * target).sum() + 1) / (p.sum() + target.sum() + 1)
-    return bce + dice
+    inter = (p * target).sum(dim=(1, 2, 3))
+    total = p.sum(dim=(1, 2, 3)) + target.sum(dim=(1, 2, 3))
+    open_ = target.sum(dim=(1, 2, 3)) > 0.5
+    if not bool(open_.any()):
+        return bce
+    dice = 1 - (2 * inter[open_] + 1) / (total[open_] + 1)
+    return bce + dice.mean()
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--steps", type=int, default=1800)
+    ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--batch", type=int, default=8)
-    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--whole", type=float, default=0.35,
+                    help="fraction of samples that are whole frames (the rest are crops)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--init", type=Path, default=None,
-                    help="start from these weights (.pt written by an earlier run)")
+                    help="start from these weights (.pt written by an earlier run, or its .onnx)")
     # One thread: on 2 shared cores, two OpenMP threads wait on each other (measured 6x slower)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
@@ -128,25 +263,32 @@ def main() -> None:
     cv2.setNumThreads(1)  # the augmentation is light; the cores belong to PyTorch
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    frames, masks = load_split(args.data)
-    print(f"{len(frames)} frames to fit, {int((masks.max(axis=(1, 2)) == 0).sum())} closed",
-          flush=True)
+    frames = load_split(args.data)
+    print(f"{len(frames)} frames to fit, {sum(f.box is None for f in frames)} closed", flush=True)
     model = UNet()
-    if args.init is not None:
+    frozen = args.init is not None and args.init.suffix == ".onnx"
+    if frozen:
+        load_onnx_weights(model, args.init)
+    elif args.init is not None:
         model.load_state_dict(torch.load(args.init))
     print(f"{sum(p.numel() for p in model.parameters())} parameters", flush=True)
-    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
+    if frozen:
+        freeze_norms(model)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=args.lr,
+                            weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.steps,
                                                 pct_start=0.1)
     t0 = time.time()
     running = 0.0
     for step in range(args.steps):
         idx = rng.integers(0, len(frames), size=args.batch)
-        pairs = [augment(frames[i], masks[i], rng) for i in idx]
-        x = torch.from_numpy(preprocess(np.stack([p[0] for p in pairs])))
-        y = torch.from_numpy(np.stack([p[1] for p in pairs])[:, None].astype(np.float32))
+        pairs = [sample(frames[i], rng, rng.random() < args.whole) for i in idx]
+        x = np.stack([standardise(p[0]) for p in pairs])[:, None].astype(np.float32)
+        y = np.stack([p[1] for p in pairs])[:, None].astype(np.float32)
         model.train()
-        loss = loss_fn(model(x), y)
+        if frozen:
+            freeze_norms(model)
+        loss = loss_fn(model(torch.from_numpy(x)), torch.from_numpy(y))
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -157,16 +299,15 @@ def main() -> None:
     model.eval()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), args.out.with_suffix(".pt"))  # for a look with PyTorch
-    export(model, args.out, frames[:: max(1, len(frames) // 4)][:4])
+    export(model, args.out, x[:4])  # the last batch's inputs
 
 
-def export(model: nn.Module, out: Path, check_frames: np.ndarray) -> None:
-    """ONNX export (batch axis dynamic) and the cv2.dnn-versus-PyTorch check."""
+def export(model: nn.Module, out: Path, xin: np.ndarray) -> None:
+    """ONNX export (batch axis dynamic) and the cv2.dnn-versus-PyTorch check on inputs `xin`."""
     x = torch.zeros(1, 1, *INPUT_HW)
     torch.onnx.export(model, x, str(out), dynamo=False, input_names=["frame"],
                       output_names=["logit"], opset_version=13,
                       dynamic_axes={"frame": {0: "n"}, "logit": {0: "n"}})
-    xin = preprocess(check_frames)
     with torch.no_grad():
         ref = model(torch.from_numpy(xin)).numpy()
     net = cv2.dnn.readNetFromONNX(str(out))

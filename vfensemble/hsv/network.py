@@ -1,15 +1,25 @@
-"""Network glottis segmentation: a compact U-Net run by OpenCV's `cv2.dnn` (issue 12 section 1).
+"""Network glottis segmentation: a compact U-Net run by OpenCV's `cv2.dnn`, detection-gated in
+two passes (issue 12 section 1).
 
 The network (`models/glottis_unet.onnx`, trained by `tools/train_segmenter.py` on the fitting
 part of the BAGLS development split; its weights carry the CC BY-NC-SA 4.0 terms of BAGLS,
-see `models/README.md`) maps one grey frame, resized to `INPUT_HW` and standardised, to a
-glottis logit per pixel. Inference needs OpenCV only: no PyTorch at run time.
+see `models/README.md`) maps one standardised grey image of `INPUT_HW` to a glottis logit per
+pixel. Inference needs OpenCV only: no PyTorch at run time.
 
-Per frame: the logits are resized back to the frame (bilinear, so edges fall between the
-network's pixels) and thresholded at 0 (probability 0.5); regions smaller than
-`MIN_REGION_FRACTION` of the frame are dropped, and a frame whose remaining glottis is smaller
-than `MIN_OPEN_FRACTION` of the frame is closed (empty mask). Frames are independent: the
-result does not depend on the clip's length or order.
+Per frame:
+1. Locate: the whole frame, area-resized to `INPUT_HW`, goes through the network. Pixels with
+   a logit above `DETECT_LOGIT` form regions; none: the frame is closed (empty mask). The
+   region with the largest probability mass is the glottis candidate.
+2. Segment: a square crop centred on the candidate's box, of side `CROP_GAIN` x the box's
+   longer side + `CROP_MARGIN_PX` (at least `MIN_CROP_PX`; native pixels), is resampled to
+   `INPUT_HW` (so a small glottis keeps its pixels, or gains some) and goes through the same
+   network. Its logits are warped back onto the frame (bilinear) and thresholded at
+   `MASK_LOGIT`; outside the crop there is no glottis.
+3. Clean: regions smaller than `MIN_REGION_FRACTION` of the frame are dropped; a frame whose
+   remaining glottis is smaller than `MIN_OPEN_FRACTION` of the frame, or whose highest logit
+   is below `MIN_PEAK_LOGIT`, is closed.
+The rules' values are chosen on the fitting part only (`tools/fit_segmenter_rules.py`).
+Frames are independent: the result does not depend on the clip's length or order.
 """
 
 from __future__ import annotations
@@ -23,11 +33,18 @@ import numpy as np
 
 from ..errors import VideoError
 
-INPUT_HW = (128, 128)  # network input (rows, cols); frames are resized to it
+INPUT_HW = (128, 128)  # network input (rows, cols)
 MODEL_FILE = "glottis_unet.onnx"
+DETECT_LOGIT = 3.0  # locating pass: a glottis candidate is a region of logits above this
+MASK_LOGIT = 1.0  # segmenting pass: glottis where the logit exceeds this
+CROP_GAIN = 1.7  # crop side per px of the candidate box's longer side
+CROP_MARGIN_PX = 20.0  # plus this many native pixels
+MIN_CROP_PX = 40.0  # the smallest crop side (native pixels)
 MIN_REGION_FRACTION = 2e-4  # smaller regions are speckle, as a fraction of the frame
-MIN_OPEN_FRACTION = 1e-3  # less glottis than this fraction of the frame: closed (fit part)
-BATCH = 16  # frames per forward pass (memory stays below ~100 MB)
+MIN_OPEN_FRACTION = 2.5e-4  # less glottis than this fraction of the frame: closed
+MIN_PEAK_LOGIT = 6.0  # a glottis whose highest logit is below this: closed
+BATCH = 16  # images per forward pass (memory stays below ~100 MB)
+_OUTSIDE = -30.0  # logit given to pixels outside the crop (surely background)
 
 
 def default_model() -> Path:
@@ -35,20 +52,51 @@ def default_model() -> Path:
     return Path(str(resources.files("vfensemble.hsv") / "models" / MODEL_FILE))
 
 
+def standardise(image: np.ndarray) -> np.ndarray:
+    """An input image standardised to zero mean and unit deviation (cameras differ in gain)."""
+    return (image - image.mean()) / max(float(image.std()), 1.0)
+
+
 def preprocess(frames: np.ndarray) -> np.ndarray:
-    """Network input (N, 1, *INPUT_HW) float32 from grey frames (N, H, W): area-resized, then
-    each frame standardised to zero mean and unit deviation (cameras differ in gain)."""
+    """Locating-pass input (N, 1, *INPUT_HW) float32 from grey frames (N, H, W): each frame
+    area-resized to `INPUT_HW` (aspect not kept), then standardised."""
     h, w = INPUT_HW
     out = np.empty((len(frames), 1, h, w), dtype=np.float32)
     for i, f in enumerate(frames):
-        r = cv2.resize(np.asarray(f, dtype=np.float32), (w, h), interpolation=cv2.INTER_AREA)
-        out[i, 0] = (r - r.mean()) / max(float(r.std()), 1.0)
+        out[i, 0] = standardise(cv2.resize(np.asarray(f, dtype=np.float32), (w, h),
+                                           interpolation=cv2.INTER_AREA))
     return out
+
+
+def crop_affine(center_xy: tuple[float, float], side_px: float) -> np.ndarray:
+    """The 2x3 affine map from frame pixels to input pixels of the square crop of side
+    `side_px` (frame pixels) centred on `center_xy` (x = column, y = row)."""
+    h, w = INPUT_HW
+    sx, sy = w / side_px, h / side_px
+    return np.array([[sx, 0.0, w / 2 - sx * center_xy[0]],
+                     [0.0, sy, h / 2 - sy * center_xy[1]]])
+
+
+def warp_to_input(image: np.ndarray, affine: np.ndarray) -> np.ndarray:
+    """`image` (H, W) float32 resampled to `INPUT_HW` through the 2x3 `affine` (frame pixels
+    -> input pixels; rotation allowed): area-averaged first where the map shrinks (so a thin
+    glottis is not aliased away), then bilinear, the frame's border reflected."""
+    h, w = INPUT_HW
+    image = np.ascontiguousarray(image, dtype=np.float32)
+    scale = float(np.sqrt(abs(np.linalg.det(affine[:, :2]))))
+    if scale < 1.0:
+        rows, cols = image.shape
+        size = (max(1, round(cols * scale)), max(1, round(rows * scale)))
+        small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        affine = affine @ np.diag([cols / size[0], rows / size[1], 1.0])
+        image = small
+    return cv2.warpAffine(image, affine, (w, h), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_REFLECT)
 
 
 def load_network(path: str | os.PathLike | None = None) -> cv2.dnn.Net:
     """The ONNX network at `path` (default: the shipped one); `VideoError` naming the file if
-    it cannot be read or does not map a frame to a same-size logit map."""
+    it cannot be read or does not map an input to a same-size logit map."""
     path = default_model() if path is None else Path(path)
     if not path.is_file():
         raise VideoError(f"{path}: network file not found")
@@ -64,36 +112,90 @@ def load_network(path: str | os.PathLike | None = None) -> cv2.dnn.Net:
     return net
 
 
-def network_logits(frames: np.ndarray, net: cv2.dnn.Net) -> np.ndarray:
-    """Logits (N, *INPUT_HW) float32 of grey frames (N, H, W)."""
-    x = preprocess(frames)
+def run_network(x: np.ndarray, net: cv2.dnn.Net) -> np.ndarray:
+    """Logits (N, *INPUT_HW) float32 of network inputs (N, 1, *INPUT_HW)."""
     out = []
     for i in range(0, len(x), BATCH):
-        net.setInput(x[i:i + BATCH])
+        net.setInput(np.ascontiguousarray(x[i:i + BATCH]))
         out.append(net.forward().reshape(-1, *INPUT_HW))
     return np.concatenate(out) if out else np.zeros((0, *INPUT_HW), dtype=np.float32)
 
 
-def logits_to_masks(logits: np.ndarray, frame_hw: tuple[int, int]) -> np.ndarray:
-    """Masks (N, H, W) bool from logits (N, *INPUT_HW) by the module docstring's rule."""
-    h, w = frame_hw
-    masks = np.zeros((len(logits), h, w), dtype=bool)
-    min_region = MIN_REGION_FRACTION * h * w
-    for i, z in enumerate(logits):
-        m = (cv2.resize(z, (w, h), interpolation=cv2.INTER_LINEAR) > 0).astype(np.uint8)
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
-        keep = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= min_region)
-        keep = keep[keep > 0]
-        mask = np.isin(labels, keep)
-        if mask.sum() >= MIN_OPEN_FRACTION * h * w:
-            masks[i] = mask
-    return masks
+def locate(logits: np.ndarray, frame_hw: tuple[int, int], detect_logit: float = DETECT_LOGIT
+           ) -> tuple[np.ndarray, float] | None:
+    """Crop (centre (x, y), side) in frame pixels from the locating pass's logits (*INPUT_HW)
+    of a frame of `frame_hw`, or None where no region exceeds `detect_logit` (module
+    docstring)."""
+    h, w = INPUT_HW
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        (logits > detect_logit).astype(np.uint8), connectivity=8)
+    if count < 2:
+        return None
+    prob = 1.0 / (1.0 + np.exp(-logits.astype(np.float64)))
+    mass = np.bincount(labels.ravel(), weights=prob.ravel(), minlength=count)
+    best = 1 + int(np.argmax(mass[1:]))
+    x0, y0, bw, bh = stats[best, :4]
+    fx, fy = frame_hw[1] / w, frame_hw[0] / h
+    center = np.array([(x0 + bw / 2) * fx, (y0 + bh / 2) * fy])
+    side = max(MIN_CROP_PX, CROP_GAIN * max(bw * fx, bh * fy) + CROP_MARGIN_PX)
+    return center, side
+
+
+def frame_logits(frames: np.ndarray, net: cv2.dnn.Net, detect_logit: float = DETECT_LOGIT
+                 ) -> list[np.ndarray | None]:
+    """Per grey frame (N, H, W): the segmenting pass's logits warped back onto the frame
+    (H, W) float32 (outside the crop: very negative), or None where the locating pass sees
+    no candidate above `detect_logit`."""
+    frames = np.asarray(frames, dtype=np.float32)
+    n, fh, fw = frames.shape
+    crops = [locate(z, (fh, fw), detect_logit) for z in run_network(preprocess(frames), net)]
+    found = [i for i, c in enumerate(crops) if c is not None]
+    affines = [crop_affine(*crops[i]) for i in found]
+    x = np.empty((len(found), 1, *INPUT_HW), dtype=np.float32)
+    for k, (i, a) in enumerate(zip(found, affines, strict=True)):
+        x[k, 0] = standardise(warp_to_input(frames[i], a))
+    out: list[np.ndarray | None] = [None] * n
+    for i, a, z in zip(found, affines, run_network(x, net), strict=True):
+        out[i] = cv2.warpAffine(z, a, (fw, fh), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=_OUTSIDE)
+    return out
+
+
+def glottis_regions(logits: np.ndarray, mask_logit: float = MASK_LOGIT,
+                    min_region_fraction: float = MIN_REGION_FRACTION) -> np.ndarray:
+    """Mask (H, W) bool of a frame's logits (H, W): logit > `mask_logit`, without regions
+    smaller than `min_region_fraction` of the frame."""
+    h, w = logits.shape
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        (logits > mask_logit).astype(np.uint8), connectivity=8)
+    keep = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= min_region_fraction * h * w)
+    return np.isin(labels, keep[keep > 0])
+
+
+def is_open(area_fraction: float, peak_logit: float, min_open_fraction: float = MIN_OPEN_FRACTION,
+            min_peak_logit: float = MIN_PEAK_LOGIT) -> bool:
+    """The closed-frame rule: a frame is open when its glottis regions cover at least
+    `min_open_fraction` of it and their highest logit reaches `min_peak_logit`."""
+    return area_fraction >= min_open_fraction and peak_logit >= min_peak_logit
+
+
+def clean_mask(logits: np.ndarray) -> np.ndarray:
+    """Mask (H, W) bool of a frame's logits (H, W): `glottis_regions`, emptied where
+    `is_open` says the frame is closed."""
+    mask = glottis_regions(logits)
+    if not mask.any() or not is_open(mask.mean(), float(logits[mask].max())):
+        return np.zeros_like(mask)
+    return mask
 
 
 def segment_glottis_network(frames: np.ndarray, model: str | os.PathLike | None = None
                             ) -> np.ndarray:
     """Glottis masks (N, H, W) bool of grey frames (N, H, W) by the network at `model`
-    (default: the shipped one). Closed frames are empty masks."""
+    (default: the shipped one), in the passes of the module docstring. Closed frames are
+    empty masks."""
     frames = np.asarray(frames, dtype=np.float32)
-    net = load_network(model)
-    return logits_to_masks(network_logits(frames, net), frames.shape[1:])
+    masks = np.zeros(frames.shape, dtype=bool)
+    for i, z in enumerate(frame_logits(frames, load_network(model))):
+        if z is not None:
+            masks[i] = clean_mask(z)
+    return masks
