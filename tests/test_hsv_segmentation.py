@@ -4,21 +4,31 @@ a floor measured with margin, closed frames predicted empty, determinism."""
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from vfensemble.hsv.devset import HOLDOUT_IDS, dice_scores, read_recording_folder, recording_folders
 from vfensemble.hsv.extract import DEFAULT_SEGMENTER
-from vfensemble.hsv.network import segment_glottis_network
+from vfensemble.hsv.network import (
+    CROP_GAIN,
+    CROP_MARGIN_PX,
+    INPUT_HW,
+    MIN_CROP_PX,
+    crop_affine,
+    locate,
+    segment_glottis_network,
+    warp_to_input,
+)
 
 # Beside the package, in the repository's datasets/ (frames with their licence note).
 SUBSET = Path(__file__).resolve().parent.parent / "datasets" / "bagls_subset"
 # Measured on the subset (benchmarks/results/segmentation.json has the whole split): mean
-# Dice 0.519, worst recording 0.302 (recording 340), closed frames predicted empty 6 of 8.
-# These floors guard against regressions; they are far below the issue's goal (0.85).
-MIN_MEAN_DICE = 0.45
-MIN_RECORDING_DICE = 0.25
-MIN_CLOSED_EMPTY = 0.6
+# Dice 0.714, worst recording 0.615 (recording 55), closed frames predicted empty 7 of 8.
+# These floors guard against regressions with a margin; the issue's goal is 0.85.
+MIN_MEAN_DICE = 0.65
+MIN_RECORDING_DICE = 0.55
+MIN_CLOSED_EMPTY = 0.75
 
 
 @pytest.fixture(scope="module")
@@ -65,3 +75,32 @@ def test_deterministic_and_frame_by_frame(recordings, predicted):
     # whose logit is within rounding of 0).
     single = np.stack([segment_glottis_network(f[None])[0] for f in rec.frames[:3]])
     assert (single != predicted[0][:3]).sum() <= 1e-4 * single.size
+
+
+def test_the_crop_maps_frame_pixels_to_input_pixels_and_back():
+    # The segmenting pass warps a crop to the network's input and its logits back onto the
+    # frame with one affine map: a smooth image survives the round trip inside the crop, at
+    # a crop smaller than the input (magnified) and at one larger (area-averaged first).
+    yy, xx = np.mgrid[0:300, 0:200].astype(np.float32)
+    image = 100 + 50 * np.sin(xx / 23.0) * np.cos(yy / 31.0)
+    for side in (60.0, 180.0):
+        center = (90.0, 160.0)
+        a = crop_affine(center, side)
+        x = warp_to_input(image, a)
+        assert x.shape == INPUT_HW
+        back = cv2.warpAffine(x, a, (200, 300), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        inner = (np.abs(xx - center[0]) < 0.4 * side) & (np.abs(yy - center[1]) < 0.4 * side)
+        assert np.abs(back - image)[inner].max() < 2.0, side
+    # The crop's centre pixel comes from the frame at the crop's centre.
+    assert abs(warp_to_input(image, crop_affine((90.0, 160.0), 60.0))[64, 64]
+               - image[160, 90]) < 2.0
+
+
+def test_no_candidate_no_crop_and_the_crop_covers_the_candidate():
+    assert locate(np.full(INPUT_HW, -5.0, dtype=np.float32), (512, 128)) is None
+    z = np.full(INPUT_HW, -5.0, dtype=np.float32)
+    z[60:70, 50:54] = 4.0  # a 10x4 candidate at 128x128 of a 512x128 frame: 40x4 px
+    z[10:12, 10:12] = 1.0  # and a weaker one elsewhere
+    center, side = locate(z, (512, 128))
+    assert np.allclose(center, [52.0, 260.0])
+    assert side >= 40.0 and side == max(MIN_CROP_PX, CROP_GAIN * 40.0 + CROP_MARGIN_PX)
