@@ -14,7 +14,8 @@ recordings not tuned on). Leave-one-recording-out cross-validation says what the
 is worth on recordings it was not made on: for each fitting recording, the grid point best on
 the other 26 segments it, and the pooled frames are scored. Prints the best grid point on all
 fitting recordings (the values to ship) with its scores, those of the rules before, and the
-cross-validated ones.
+cross-validated ones. Grid points that segment anything on flat noise frames (no glottis)
+are not eligible.
 """
 
 from __future__ import annotations
@@ -82,18 +83,28 @@ def main() -> None:
     recordings = [read_recording_folder(f) for f in recording_folders(args.data)
                   if int(f.name.rsplit("_", 1)[-1]) not in HOLDOUT_IDS]
     net = network.load_network(args.model)
+    # Frames without any glottis-like structure (flat tissue with noise) must stay empty: a
+    # grid point that segments one is not eligible.
+    flat = 120 + np.random.default_rng(0).normal(0, 3, (4, 256, 256))
+    flat_bad: set[tuple] = set()
     # per grid point: tallies (recordings, 4)
     table: dict[tuple, np.ndarray] = {}
     for detect in DETECT:
         logits = [network.frame_logits(r.frames, net, detect) for r in recordings]
+        flat_logits = network.frame_logits(flat, net, detect)
         for mask_logit, min_region in itertools.product(MASK, MIN_REGION):
+            flat_frames = [(None, float(m.mean()), float(z[m].max()) if m.any() else -np.inf)
+                           for z in flat_logits if z is not None
+                           for m in [network.glottis_regions(z, mask_logit, min_region)]]
             frames = [candidates(r, z, mask_logit, min_region)
                       for r, z in zip(recordings, logits, strict=True)]
             for min_open, min_peak in itertools.product(MIN_OPEN, MIN_PEAK):
-                table[(detect, mask_logit, min_region, min_open, min_peak)] = np.array(
-                    [tallies(f, min_open, min_peak) for f in frames])
+                g = (detect, mask_logit, min_region, min_open, min_peak)
+                table[g] = np.array([tallies(f, min_open, min_peak) for f in frames])
+                if tallies(flat_frames, min_open, min_peak)[2] < len(flat_frames):
+                    flat_bad.add(g)
         print(f"detect logit {detect} done", flush=True)
-    grid = list(table)
+    grid = [g for g in table if g not in flat_bad]
     best = max(grid, key=lambda g: score(table[g].sum(axis=0))[0])
     cv = np.zeros(4)
     chosen: dict[str, int] = {}
@@ -121,6 +132,7 @@ def main() -> None:
         | (scored(table[before].sum(axis=0)) if before in table else {}),
         "leave_one_recording_out": scored(cv),
         "choices_per_fold": chosen,
+        "grid_points_segmenting_flat_noise": len(flat_bad),
     }
     print(json.dumps(result, indent=1))
     if args.json is not None:

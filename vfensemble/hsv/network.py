@@ -9,7 +9,8 @@ pixel. Inference needs OpenCV only: no PyTorch at run time.
 Per frame:
 1. Locate: the whole frame, area-resized to `INPUT_HW`, goes through the network. Pixels with
    a logit above `DETECT_LOGIT` form regions; none: the frame is closed (empty mask). The
-   region with the largest probability mass is the glottis candidate.
+   region with the largest probability mass is the glottis candidate; its box is that of the
+   region of positive logits holding it.
 2. Segment: a square crop centred on the candidate's box, of side `CROP_GAIN` x the box's
    longer side + `CROP_MARGIN_PX` (at least `MIN_CROP_PX`; native pixels), is resampled to
    `INPUT_HW` (so a small glottis keeps its pixels, or gains some) and goes through the same
@@ -41,7 +42,7 @@ CROP_GAIN = 1.7  # crop side per px of the candidate box's longer side
 CROP_MARGIN_PX = 20.0  # plus this many native pixels
 MIN_CROP_PX = 40.0  # the smallest crop side (native pixels)
 MIN_REGION_FRACTION = 2e-4  # smaller regions are speckle, as a fraction of the frame
-MIN_OPEN_FRACTION = 2.5e-4  # less glottis than this fraction of the frame: closed
+MIN_OPEN_FRACTION = 0.0  # less glottis than this fraction of the frame: closed
 MIN_PEAK_LOGIT = 6.0  # a glottis whose highest logit is below this: closed
 BATCH = 16  # images per forward pass (memory stays below ~100 MB)
 _OUTSIDE = -30.0  # logit given to pixels outside the crop (surely background)
@@ -125,7 +126,8 @@ def locate(logits: np.ndarray, frame_hw: tuple[int, int], detect_logit: float = 
            ) -> tuple[np.ndarray, float] | None:
     """Crop (centre (x, y), side) in frame pixels from the locating pass's logits (*INPUT_HW)
     of a frame of `frame_hw`, or None where no region exceeds `detect_logit` (module
-    docstring)."""
+    docstring). The box is that of the region of positive logits holding the candidate, so a
+    strong fragment does not cut the rest of the glottis off the crop."""
     h, w = INPUT_HW
     count, labels, stats, _ = cv2.connectedComponentsWithStats(
         (logits > detect_logit).astype(np.uint8), connectivity=8)
@@ -134,7 +136,10 @@ def locate(logits: np.ndarray, frame_hw: tuple[int, int], detect_logit: float = 
     prob = 1.0 / (1.0 + np.exp(-logits.astype(np.float64)))
     mass = np.bincount(labels.ravel(), weights=prob.ravel(), minlength=count)
     best = 1 + int(np.argmax(mass[1:]))
-    x0, y0, bw, bh = stats[best, :4]
+    _, extent, stats, _ = cv2.connectedComponentsWithStats(
+        (logits > min(0.0, detect_logit)).astype(np.uint8), connectivity=8)
+    ys, xs = np.nonzero(labels == best)
+    x0, y0, bw, bh = stats[extent[ys[0], xs[0]], :4]
     fx, fy = frame_hw[1] / w, frame_hw[0] / h
     center = np.array([(x0 + bw / 2) * fx, (y0 + bh / 2) * fy])
     side = max(MIN_CROP_PX, CROP_GAIN * max(bw * fx, bh * fy) + CROP_MARGIN_PX)
