@@ -236,22 +236,37 @@ def generate_fixed_body(out_dir: str | Path = FIXED_BODY_DIR,
     out_dir = Path(out_dir)
     ids = subject_ids()
     sets = [fixed_body_set(s) for s in ids]
-    ok, regimes = sustains(sets)
-    for i, (sid, ps) in enumerate(zip(ids, sets, strict=True)):
-        if ok[i]:
-            wf = make_twin(ps, seed + i)
-            wf.source = (f"SYNTHETIC fixed-body twin of Wei (2012) subject {sid} "
-                         "(multi-mass model, body fixed; model + camera model)")
-            wf.meta["regime_280ms"] = regimes[i]
-            write_waveform(wf, out_dir, sid, parquet=False)
+    ok, regimes = _write_sustaining(ids, sets, out_dir, seed, "SYNTHETIC fixed-body twin of "
+                                    "Wei (2012) subject {} (multi-mass model, body fixed; "
+                                    "model + camera model)")
     write_text_atomic(out_dir / "README.md", fixed_body_readme(ids, ok, regimes, seed))
     return dict(zip(ids, regimes, strict=True))
 
 
+def _write_sustaining(ids: list[str], sets: list[ParameterSet], out_dir: Path, seed: int,
+                      source: str | None = None) -> tuple[np.ndarray, list[str]]:
+    """`make_twin` (seed + index) of every set that sustains vibration, written as
+    `<ID>.csv` + `<ID>.json` with its 280 ms regime (`source`: the sidecar's source, `{}`
+    the ID; None: make_twin's). Returns (sustains (S,), regimes)."""
+    ok, regimes = sustains(sets)
+    for i, (sid, ps) in enumerate(zip(ids, sets, strict=True)):
+        if ok[i]:
+            wf = make_twin(ps, seed + i)
+            if source is not None:
+                wf.source = source.format(sid)
+            wf.meta["regime_280ms"] = regimes[i]
+            write_waveform(wf, out_dir, sid, parquet=False)
+    return ok, regimes
+
+
+def _table_rows(ids: list[str], ok: np.ndarray, regimes: list[str]) -> str:
+    return "\n".join(f"| {s} | {r} | {'`' + s + '.csv`' if o else 'not generated'} |"
+                     for s, o, r in zip(ids, ok, regimes, strict=True))
+
+
 def fixed_body_readme(ids: list[str], ok: np.ndarray, regimes: list[str], seed: int) -> str:
     """The fixed-body folder's README: what the twins are, which subjects have none."""
-    rows = "\n".join(f"| {s} | {r} | {'`' + s + '.csv`' if o else 'not generated'} |"
-                     for s, o, r in zip(ids, ok, regimes, strict=True))
+    rows = _table_rows(ids, ok, regimes)
     missing = [s for s, o in zip(ids, ok, strict=True) if not o]
     return f"""# Fixed-body twins of the Wei (2012) subjects — SYNTHETIC DATA, NOT MEASUREMENTS
 
@@ -285,19 +300,13 @@ def generate(out_dir: str | Path = SYNTHETIC_DIR, seed: int = SEED) -> dict[str,
     out_dir = Path(out_dir)
     ids = subject_ids()
     sets = [subject(s) for s in ids]
-    ok, regimes = sustains(sets)
-    for i, (sid, ps) in enumerate(zip(ids, sets, strict=True)):
-        if ok[i]:
-            wf = make_twin(ps, seed + i)
-            wf.meta["regime_280ms"] = regimes[i]
-            write_waveform(wf, out_dir, sid, parquet=False)
+    ok, regimes = _write_sustaining(ids, sets, out_dir, seed)
     write_text_atomic(out_dir / "README.md", readme(ids, ok, regimes, seed))
     return dict(zip(ids, regimes, strict=True))
 
 
 def readme(ids: list[str], ok: np.ndarray, regimes: list[str], seed: int) -> str:
-    rows = "\n".join(f"| {s} | {r} | {'`' + s + '.csv`' if o else 'not generated'} |"
-                     for s, o, r in zip(ids, ok, regimes, strict=True))
+    rows = _table_rows(ids, ok, regimes)
     missing = [s for s, o in zip(ids, ok, strict=True) if not o]
     why = ("every subject sustains vibration under the default reading, so every twin is "
            "shipped." if not missing else
