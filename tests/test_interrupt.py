@@ -28,6 +28,11 @@ def test_sigint_stops_a_long_simulate_within_seconds(tmp_path):
     cmd = [sys.executable, "-m", "vfensemble", "simulate", "--duration", "2000000",
            "--fs", "10", "--threads", "2", "--out", str(tmp_path / "out")]
     env = {**os.environ, "COLUMNS": "120"}
+    # A short run of the same command first, so the kernel is in Taichi's offline cache: on
+    # a cold cache the long run would be interrupted while compiling, which Taichi finishes
+    # before it lets Ctrl-C through (a compile, not a simulation, would be timed).
+    warm = cmd[:5] + ["2000"] + cmd[6:-1] + [str(tmp_path / "warm")]
+    subprocess.run(warm, capture_output=True, env=env, timeout=600, check=True)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=env)
     try:
