@@ -103,9 +103,8 @@ BIN_LOG = 0.01  # bins (log Q) of the profiles' lower envelopes
 @dataclass(frozen=True)
 class RegionSpec:
     """How `tune` computes the region: level, noise (cm; None: from the data) and where it
-    came from, grid sizes, LM iterations, whether to search the path to the least
-    asymmetric fits (step 2b of `profile_region`), member budget, and a progress hook (the
-    CLI writes region.parquet from it)."""
+    came from, grid sizes, LM iterations, member budget, and a progress hook (the CLI
+    writes region.parquet from it)."""
 
     level: float = LEVEL
     noise_cm: float | None = None
@@ -114,7 +113,6 @@ class RegionSpec:
     n_ap: int = 7
     n_joint: int = 4
     max_iterations: int = 8
-    least_asymmetric: bool = True
     budget: float = np.inf
     on_progress: Callable[[Region], None] | None = None
 
@@ -255,7 +253,6 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
                    level: float = LEVEL, noise_cm: float | None = None,
                    noise_source: str = "", n_lr: int = 7, n_ap: int = 7, n_joint: int = 4,
                    span: float = SPAN_LOG, max_iterations: int = 8,
-                   least_asymmetric: bool = True,
                    budget: float = np.inf, time_weight: float = 1.0,
                    on_progress: Callable[[Region], None] | None = None,
                    classifier: Any = None) -> Region:
@@ -387,38 +384,37 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
     # nothing on the way back.
     q_best = np.array([v[0] for v in q_of(seeds[0].to_vector()[None], n, body, aero)])
     second = None
-    if least_asymmetric:
-        sym_space = space(symmetrized(seeds[0]), dims)
-        x = np.vstack([point_of(sym_space, seeds[0]), np.full(d, 0.5)])
-        path: list[tuple[float, float, float, np.ndarray]] = []
-        for sd in PRIOR_PATH:
-            cache.clear()
-            cur.update(spaces=[sym_space, sym_space], w=w, t_lr=np.full(2, np.nan),
-                       t_ap=np.full(2, np.nan), prior=asymmetry_prior(sym_space, sd))
-            res = lm.run(x, budget - (tracker.members - m0), label=f"least asymmetric "
-                         f"(prior log sd {sd:g})", max_iterations=PATH_ITERATIONS)
-            cur["prior"] = None
-            x = res.x
-            chi_y, ql_y, qa_y, vals_y = lookup(x)
-            path += [(chi_y[i], ql_y[i], qa_y[i], vals_y[i]) for i in range(2)
-                     if np.isfinite(chi_y[i])]
-            if res.reason == "member budget reached":
-                break
-        chi_ref = rss0 * white / noise_cm ** 2
-        for k, p_y in enumerate(path):
-            seeds.append(ParameterSet.from_vector(p_y[3], n, body, aero,
-                                                  name=f"least asymmetric {k}"))
-            spaces.append(space(seeds[-1], dims))
-        ok = [p for p in path if p[0] - chi_ref <= PATH_DELTA]
-        if ok:
-            second = min(ok, key=lambda p: np.log(p[1]) ** 2 + np.log(p[2]) ** 2)
-            notes.append(f"least asymmetric fit within delta chi2 {PATH_DELTA:g} of the best "
-                         f"fit (prior path log sd {', '.join(f'{v:g}' for v in PRIOR_PATH)}):"
-                         f" Q_lr {second[1]:.3f}, Q_ap {second[2]:.3f}, delta chi2 "
-                         f"{second[0] - chi_ref:+.1f}")
-        else:
-            notes.append(f"least asymmetric fits: none within delta chi2 {PATH_DELTA:g} of "
-                         "the best fit")
+    sym_space = space(symmetrized(seeds[0]), dims)
+    x = np.vstack([point_of(sym_space, seeds[0]), np.full(d, 0.5)])
+    path: list[tuple[float, float, float, np.ndarray]] = []
+    for sd in PRIOR_PATH:
+        cache.clear()
+        cur.update(spaces=[sym_space, sym_space], w=w, t_lr=np.full(2, np.nan),
+                   t_ap=np.full(2, np.nan), prior=asymmetry_prior(sym_space, sd))
+        res = lm.run(x, budget - (tracker.members - m0), label=f"least asymmetric "
+                     f"(prior log sd {sd:g})", max_iterations=PATH_ITERATIONS)
+        cur["prior"] = None
+        x = res.x
+        chi_y, ql_y, qa_y, vals_y = lookup(x)
+        path += [(chi_y[i], ql_y[i], qa_y[i], vals_y[i]) for i in range(2)
+                 if np.isfinite(chi_y[i])]
+        if res.reason == "member budget reached":
+            break
+    chi_ref = rss0 * white / noise_cm ** 2
+    for k, p_y in enumerate(path):
+        seeds.append(ParameterSet.from_vector(p_y[3], n, body, aero,
+                                              name=f"least asymmetric {k}"))
+        spaces.append(space(seeds[-1], dims))
+    ok = [p for p in path if p[0] - chi_ref <= PATH_DELTA]
+    if ok:
+        second = min(ok, key=lambda p: np.log(p[1]) ** 2 + np.log(p[2]) ** 2)
+        notes.append(f"least asymmetric fit within delta chi2 {PATH_DELTA:g} of the best "
+                     f"fit (prior path log sd {', '.join(f'{v:g}' for v in PRIOR_PATH)}):"
+                     f" Q_lr {second[1]:.3f}, Q_ap {second[2]:.3f}, delta chi2 "
+                     f"{second[0] - chi_ref:+.1f}")
+    else:
+        notes.append(f"least asymmetric fits: none within delta chi2 {PATH_DELTA:g} of "
+                     "the best fit")
 
     q_seed = np.array([q_of(s.to_vector()[None], n, body, aero) for s in seeds])[:, :, 0]
     g_lr, g_ap = grid(q_best[0], n_lr, span), grid(q_best[1], n_ap, span)

@@ -126,7 +126,7 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
             target, seeds, lengths=lengths, tol=tol, dims=dims, dt_ms=dt_ms,
             level=region.level, noise_cm=region.noise_cm, noise_source=region.noise_source,
             n_lr=region.n_lr, n_ap=region.n_ap, n_joint=region.n_joint,
-            max_iterations=region.max_iterations, least_asymmetric=region.least_asymmetric,
+            max_iterations=region.max_iterations,
             budget=region.budget,
             time_weight=time_weight, on_progress=region.on_progress)
         report.add_region(out.report, out.region)
