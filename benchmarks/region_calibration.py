@@ -6,7 +6,7 @@ probabilities, the tune's and the region's wall time (the tune without its regio
 baseline of the same run); and the coverage count. Not a test: a shared machine is noisy.
 
     python benchmarks/region_calibration.py [--names C_healthy_1,...] [--budget 3000] \
-        [--grid 5] [--iterations 6] --json benchmarks/results/region_calibration.jsonl
+        [--grid 7] [--iterations 8] --json benchmarks/results/region_calibration.jsonl
 """
 
 from __future__ import annotations
@@ -15,9 +15,12 @@ import argparse
 import json
 import time
 
+from vfensemble.ensemble import Ensemble
 from vfensemble.kernels import init
-from vfensemble.params import nominal
+from vfensemble.params import ParameterSet, nominal, params_from_mapping
+from vfensemble.tuning.objective import Objective, Tracker
 from vfensemble.tuning.region import RegionSpec
+from vfensemble.tuning.scoring import FINE, SETTLED, Tolerances
 from vfensemble.tuning.tune import tune
 from vfensemble.tuning.twins import CALIBRATION_DIR, calibration_sets
 from vfensemble.waveform import read_waveform
@@ -31,13 +34,34 @@ def fmt(iv: list) -> str:
     return f"[{iv[0]:.3f},{iv[1]:.3f}]" if iv else "[]"
 
 
+def fit_quality(wf, sets: dict[str, ParameterSet], lengths) -> dict[str, float]:
+    """Each set's residual sum of squares over the aligned window per sample, in units of
+    the twin's true noise variance (1.0: fits as well as the camera allows): tells a search
+    that stopped in a worse basin (the truth's value lower than the fit's) from a region
+    that misses a truth it could have seen."""
+    sigma = wf.meta["noise_px_rms"] * wf.meta["pixel_cm"]
+    obj = Objective(wf, lengths, Tolerances(), Tracker(), fit_f0=True)
+    out = {}
+    for name, ps in sets.items():
+        ev = obj(Ensemble.from_sets([ps]), f"calibration: {name}",
+                 residuals=True)
+        out[name] = float(ev.misfit_cm2[0] / (obj.lengths.n_fft * obj.exp.shape[1])
+                          / sigma ** 2)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--names", default=",".join(calibration_sets()))
     ap.add_argument("--budget", type=int, default=3000)
-    ap.add_argument("--grid", type=int, default=5)
-    ap.add_argument("--iterations", type=int, default=6)
+    # The CLI's defaults (RegionSpec): the benchmark measures the tune a user runs.
+    ap.add_argument("--grid", type=int, default=RegionSpec.n_lr)
+    ap.add_argument("--iterations", type=int, default=RegionSpec.max_iterations)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--data-start", action="store_true",
+                    help="tune with the data-driven start (d per layer and zeta searched)")
+    ap.add_argument("--starts", type=int, default=1,
+                    help="independent global searches, each with the whole --budget")
     ap.add_argument("--json", default=None, help="append one JSON line per twin here")
     args = ap.parse_args()
     init("cpu")
@@ -51,8 +75,9 @@ def main() -> None:
         wf = read_waveform(CALIBRATION_DIR / f"{name}.csv")
         truth = wf.meta
         t0 = time.perf_counter()
-        res = tune(wf, nominal(), method="both", budget=args.budget, seed=args.seed,
-                   region=spec)
+        res = tune(wf, nominal(), method="global" if args.data_start else "both",
+                   budget=args.budget * args.starts, seed=args.seed, region=spec,
+                   data_start=args.data_start, starts=args.starts)
         wall = time.perf_counter() - t0
         reg, rep = res.region, res.report
         c_lr, c_ap = covers(reg.q_lr, truth["Q_lr"]), covers(reg.q_ap, truth["Q_ap"])
@@ -69,7 +94,12 @@ def main() -> None:
                "tolerances_met": rep["final"]["reached_tolerances"],
                "objective": rep["final"]["objective"],
                "tune_s": wall - reg.wall_s, "region_s": reg.wall_s,
-               "tune_members": rep["members_evaluated"], "region_members": reg.members,
+               "tune_members": rep["members_evaluated"], "data_start": args.data_start,
+               "starts": args.starts,
+               "fit_quality": fit_quality(wf, {"truth": params_from_mapping(
+                   {"absolute": truth["params_absolute"]}), "tuned": res.best,
+                   **({"parsimonious": reg.parsimonious} if reg.parsimonious else {})},
+                   SETTLED if args.data_start else FINE), "region_members": reg.members,
                # The profiles themselves (region.parquet's columns), for the README's plots.
                "profile": {k: [v if isinstance(v, str) else float(v) for v in col]
                            for k, col in reg.frame()[["profile", "Q_lr", "Q_ap",
@@ -77,7 +107,8 @@ def main() -> None:
         print(f"{name} {truth['class']} {truth['Q_lr']:.3f} {fmt(reg.q_lr)} "
               f"{truth['Q_ap']:.3f} {fmt(reg.q_ap)} {int(c_lr)}{int(c_ap)} "
               f"{len(reg.pieces)} {reg.class_probabilities[truth['class']]:.3f} "
-              f"{row['tune_s']:.0f} {reg.wall_s:.0f}", flush=True)
+              f"{row['tune_s']:.0f} {reg.wall_s:.0f} rss/noise "
+              + " ".join(f"{k} {v:.3f}" for k, v in row["fit_quality"].items()), flush=True)
         if args.json:
             with open(args.json, "a") as fh:
                 fh.write(json.dumps(row) + "\n")

@@ -46,6 +46,9 @@ def test_space_centre_is_the_base_set_and_bounds_hold():
     assert np.allclose(ens["m"][1], 2.0 * base.m)
     assert np.allclose(ens["d"][1], base.d + 0.02)
     assert np.allclose(reflect(np.array([-0.2, 1.3, 0.4, 2.5])), [0.2, 0.7, 0.4, 0.5])
+    # Bounds that would not centre the base are refused.
+    with pytest.raises(ValueError, match="do not centre the base"):
+        space(base, (("c", "log", 0.125, 3.0),))
 
 
 def test_global_search_is_deterministic_for_a_seed():

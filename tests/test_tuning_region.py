@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 
 from vfensemble.errors import SpecError
-from vfensemble.tuning.region import RegionSpec, _summarize, crossing, grid, profile_region
+from vfensemble.tuning.region import (
+    RegionSpec,
+    _summarize,
+    crossing,
+    grid,
+    profile_region,
+    shortfall,
+)
 from vfensemble.tuning.twins import CALIBRATION_DIR, calibration_sets, pixel_cm
 from vfensemble.waveform import read_waveform
 
@@ -112,6 +119,37 @@ def test_two_basins_are_two_pieces_not_one_interval():
     assert pieces[0]["interval"][1] == pytest.approx(crossing(1.2, 0.0, 1.3, 40.0,
                                                               reg.threshold_1d))
     assert not pieces[0]["open"] and not pieces[1]["open"]
+
+
+def test_the_optimizer_shortfall_comes_from_starts_that_reached_the_same_constraint():
+    # Grid point 0: two reached starts 12 apart; point 1: one start did not reach its
+    # constraint (its χ² says nothing about the constrained optimum); point 2: 4 apart.
+    chi = np.array([100.0, 112.0, 50.0, 500.0, 80.0, 84.0])
+    reached = np.array([True, True, True, False, True, True])
+    problem = np.array([0, 0, 1, 1, 2, 2])
+    s, pairs = shortfall(chi, reached, problem)
+    assert pairs == 2 and s == pytest.approx(1.5 * (12.0 + 4.0) / 2)
+    assert shortfall(chi, np.zeros(6, bool), problem) == (0.0, 0)
+
+
+def test_the_shortfall_widens_the_region_by_what_the_search_may_have_missed():
+    # A point Δχ² 10 above the optimum is outside at level 0.95 (3.84), and inside once the
+    # profile values may lie 8 above their constrained optima; the table keeps the raw Δχ².
+    q = np.array([1.0, 1.1, 1.2, 1.3])
+    chi = 1000 + np.array([30.0, 10.0, 0.0, 30.0])
+    vals = np.tile(calibration_sets()["C_healthy_1"][0].to_vector(), (q.size, 1))
+    args = (np.array(["Q_lr"] * q.size), q, np.full(q.size, np.nan), q, np.full(q.size, 1.1),
+            chi, vals, 1000.0, 0.95, 0.005, "test", True, 0, 0.0, 1, [], None,
+            (3, "moving", "global"))
+    plain, wide = _summarize(*args), _summarize(*args, 8.0)
+    assert plain.q_lr[0] > 1.1 and wide.q_lr[0] < 1.1
+    assert wide.shortfall_chi2 == 8.0 and wide.to_json()["optimizer_shortfall_chi2"] == 8.0
+    grid_rows = wide.points["profile"] == "Q_lr"
+    assert np.allclose(np.sort(wide.points["delta_chi2"][grid_rows]), [0.0, 10.0, 30.0, 30.0])
+    assert np.allclose(np.sort(wide.points["delta_chi2_judged"][grid_rows]), [0, 2, 22, 22])
+    # The likelihood weights follow the judged values.
+    w = wide.points["weight"][grid_rows][np.argsort(q)]
+    assert w[1] == pytest.approx(np.exp(-1.0))
 
 
 def test_grid_is_dense_near_the_best_fit_and_stops_at_one():

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from vfensemble.ensemble import Ensemble
-from vfensemble.params import nominal, subject
+from vfensemble.params import nominal, subject, subject_ids
 from vfensemble.tuning.objective import (
     FINE,
     SETTLED,
@@ -17,7 +17,15 @@ from vfensemble.tuning.objective import (
     Tracker,
     pixel_cm_of,
 )
-from vfensemble.tuning.start import data_driven_start, edge_stats
+from vfensemble.tuning.space import WIDE_DIMENSIONS
+from vfensemble.tuning.start import (
+    C_FACTORS,
+    ITERATIONS,
+    PS_FACTORS,
+    ZETA_CLOSED_FACTORS,
+    data_driven_start,
+    edge_stats,
+)
 from vfensemble.tuning.tune import tune
 from vfensemble.tuning.twins import SYNTHETIC_DIR
 from vfensemble.waveform import read_waveform
@@ -69,12 +77,15 @@ def test_p1_start_meets_the_tolerances_and_the_generating_set_is_at_the_noise_fl
 
 def test_tune_with_data_start_runs_the_start_then_the_search_within_budget():
     wf = read_waveform(SYNTHETIC_DIR / "H1.csv")
-    res = tune(wf, nominal(), method="global", budget=81 + 48, seed=3, data_start=True)
+    start = len(ZETA_CLOSED_FACTORS) * len(PS_FACTORS) * len(C_FACTORS) * (ITERATIONS + 1)
+    res = tune(wf, nominal(), method="global", budget=start + 48, seed=3, data_start=True)
     rep = res.report
     assert [s["name"] for s in rep["stages"]] == ["start", "global"]
+    assert rep["stages"][1]["members"] >= 16  # the search ran
     assert rep["final"]["n_fft"] == SETTLED.n_fft and res.final_objective.lengths == SETTLED
-    assert rep["members_evaluated"] <= 81 + 48
-    assert rep["stages"][1]["objective"] <= rep["stages"][0]["objective"]
+    assert rep["members_evaluated"] <= start + 48
+    # The search's set replaces the start's only when no worse.
+    assert rep["final"]["objective"] <= rep["stages"][0]["objective"] + 1e-9
 
 
 def test_cli_data_start_writes_the_start_stage_and_refuses_method_thesis(tmp_path):
@@ -94,3 +105,13 @@ def test_cli_data_start_writes_the_start_stage_and_refuses_method_thesis(tmp_pat
     bad = CliRunner().invoke(app, ["tune", h1, "--method", "thesis", "--data-start",
                                    "--out", str(tmp_path / "x")])
     assert bad.exit_code != 0 and "--data-start" in bad.output
+
+
+def test_from_some_start_candidate_the_search_reaches_every_appendix_a_collision_stiffness():
+    # The global search moves c within its WIDE_DIMENSIONS factors of the start; with the
+    # start's candidates ×1 and ×1/3 of nominal, every Appendix A set's c (1/6 to 1 of
+    # nominal) is inside for at least one candidate.
+    lo, hi = next((a, b) for f, _, a, b in WIDE_DIMENSIONS if f == "c")
+    for sid in subject_ids():
+        ratio = np.unique(subject(sid).c / nominal().c)
+        assert any(all(lo * f <= r <= hi * f for r in ratio) for f in C_FACTORS), sid

@@ -57,7 +57,10 @@ def _log_region(rec: rr.RecordingStream, reg) -> None:
         rec.log("region/plane/point", rr.Points2D([[q["Q_lr"], q["Q_ap"]]], colors=[POINT_RGB],
                                                   radii=0.02, labels=["point reported"]),
                 static=True)
-    for axis, x, thr in (("Q_lr", ql, reg.threshold_1d), ("Q_ap", qa, reg.threshold_1d)):
+    # The line a profile value is judged against: the threshold plus the optimizer's
+    # shortfall (region module docstring).
+    thr = reg.threshold_1d + reg.shortfall_chi2
+    for axis, x in (("Q_lr", ql), ("Q_ap", qa)):
         kinds = np.asarray(p["profile"])
         sel = ok & ((kinds == axis) | (kinds == "optimum"))  # the optimum is on both
         if not sel.any():

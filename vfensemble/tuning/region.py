@@ -20,9 +20,9 @@ First every seed is polished on χ² alone
 (the region is only as good as the optimum it is built around); then all grid points run
 as one batched Levenberg-Marquardt (`optimizers.BatchLM`): each iteration's Jacobians of
 all grid points are one kernel launch, their trial steps another, so a region costs about
-twice its iterations in launches. Each grid point starts from the seed set nearest its
-target on the plane (the best fit and any other near-optimal sets given: look-alikes of
-other basins).
+twice its iterations in launches. Each grid point runs from the `PROFILE_STARTS` seed
+sets nearest its target on the plane (the best fit, any other near-optimal sets given:
+look-alikes of other basins, and the path's optima below), and keeps the lower result.
 
 Before the profiles, a path from the best fit towards symmetry (step 2b): LM on χ² plus
 a Gaussian prior on the log-asymmetry of m and k of decreasing σ (`PRIOR_PATH`), from the
@@ -98,6 +98,10 @@ PATH_ITERATIONS = 8
 PATH_DELTA = 50.0  # χ² above the best fit within which a path point can centre grids
 SEPARATE_LOG = 0.5 * SPAN_LOG  # a second centre closer than this adds no grid
 BIN_LOG = 0.01  # bins (log Q) of the profiles' lower envelopes
+# Starts per grid point: its nearest seeds. A constrained LM from one start stalls in the
+# first side basin on its way; the envelope keeps the lower of the runs.
+PROFILE_STARTS = 2
+SHORTFALL_GAIN = 1.5  # `shortfall`: the 95 % quantile of the lower of two exponential runs
 
 
 @dataclass(frozen=True)
@@ -148,6 +152,10 @@ class Region:
     # With a given noise: is the best fit as good as that noise allows? (chi2_min, dof,
     # p_value of χ²_dof ≥ chi2_min); None when the noise comes from the fit itself.
     goodness_of_fit: dict | None = None
+    # `shortfall`: how far above their constrained optima the profile values may lie (χ²),
+    # subtracted before the thresholds, and from how many grid points' pairs of starts.
+    shortfall_chi2: float = 0.0
+    shortfall_pairs: int = 0
 
     def frame(self):
         """region.parquet's table: one row per grid point."""
@@ -164,7 +172,9 @@ class Region:
                 "parsimonious": self.parsimonious_q, "complete": self.complete,
                 "grid_points": int(self.points["profile"].size), "members": self.members,
                 "wall_s": self.wall_s, "iterations": self.iterations, "notes": self.notes,
-                "goodness_of_fit": self.goodness_of_fit}
+                "goodness_of_fit": self.goodness_of_fit,
+                "optimizer_shortfall_chi2": self.shortfall_chi2,
+                "optimizer_shortfall_pairs": self.shortfall_pairs}
 
 
 def check_level(level: float) -> float:
@@ -429,17 +439,30 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
     kind = np.array([p[0] for p in problems])
     t_lr = np.array([p[1] for p in problems], dtype=float)
     t_ap = np.array([p[2] for p in problems], dtype=float)
-    # Each grid point starts from the seed nearest its target (log distance on the plane).
+    # Each grid point starts from the PROFILE_STARTS seeds nearest its target (log distance
+    # on the plane): one LM run per start, all in the same launches.
     with np.errstate(invalid="ignore"):
         dist = (np.nan_to_num(np.log(t_lr[:, None] / q_seed[None, :, 0])) ** 2
                 + np.nan_to_num(np.log(t_ap[:, None] / q_seed[None, :, 1])) ** 2)
-    owner_seed = np.argmin(dist, axis=1)
+    starts = np.argsort(dist, axis=1, kind="stable")[:, :min(PROFILE_STARTS, len(seeds))]
+    prob = np.repeat(np.arange(len(problems)), starts.shape[1])
     cache.clear()
-    cur.update(spaces=[spaces[s] for s in owner_seed], w=w, t_lr=t_lr, t_ap=t_ap)
+    cur.update(spaces=[spaces[s] for s in starts.ravel()], w=w, t_lr=t_lr[prob],
+               t_ap=t_ap[prob])
     chi_best = rss0 * white / noise_cm ** 2
 
     def summary(x: np.ndarray, complete: bool, iterations: int) -> Region:
-        chi, ql, qa, vals = envelope(lookup(x))
+        # A grid point's value: the lowest of its starts' (each already its envelope).
+        own = lookup(x)
+        runs = envelope(own)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            miss = np.maximum(np.nan_to_num(np.abs(np.log(own[1] / cur["t_lr"])), nan=0.0),
+                              np.nan_to_num(np.abs(np.log(own[2] / cur["t_ap"])), nan=0.0))
+        short, pairs = shortfall(own[0], np.isfinite(own[0]) & (miss <= REACHED_LOG), prob)
+        pick = np.array([np.flatnonzero(prob == g)[np.argmin(np.where(
+            np.isfinite(runs[0][prob == g]), runs[0][prob == g], np.inf))]
+            for g in range(len(problems))])
+        chi, ql, qa, vals = (a[pick] for a in runs)
         m_chi, m_ql, m_qa, m_vals = (np.concatenate(a) for a in zip(*store, strict=True))
         # The best member found anywhere belongs to both profiles (Δχ² = 0 there), also
         # when it lies between grid values.
@@ -459,12 +482,14 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
             source = noise_source.replace("of the best fit", "of the best member the "
                                           "profiles found")
             ref = chi_best * chi_best / bc
+            short *= chi_best / bc
         reg = _summarize(kinds, np.concatenate([t_lr, [bl], np.full(n_m, np.nan)]),
                          np.concatenate([t_ap, [ba], np.full(n_m, np.nan)]), ql, qa, chi,
                          vals, ref, level,
                          sigma, source, complete, tracker.members - m0,
                          time.perf_counter() - t0, iterations, notes, classifier,
-                         (n, body, aero))
+                         (n, body, aero), short)
+        reg.shortfall_pairs = pairs
         if not from_data:
             dof = win * c * white - d - 1
             reg.goodness_of_fit = {"chi2_min": float(bc), "dof": float(dof),
@@ -476,10 +501,11 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
             on_progress(summary(x, False, it))
 
     # 3. The profiles: every grid point's LM step in the same launch.
-    res = lm.run(np.full((len(problems), d), 0.5), budget - (tracker.members - m0),
+    res = lm.run(np.full((prob.size, d), 0.5), budget - (tracker.members - m0),
                  label="profiles", max_iterations=max_iterations, on_iteration=progress)
-    notes.append(f"Levenberg-Marquardt over {len(problems)} grid points: {res.reason} after "
-                 f"{res.iterations} iterations")
+    notes.append(f"Levenberg-Marquardt over {len(problems)} grid points from "
+                 f"{starts.shape[1]} seeds each: {res.reason} after {res.iterations} "
+                 "iterations")
     return summary(res.x, res.reason != "member budget reached", res.iterations)
 
 
@@ -518,9 +544,24 @@ def lower_envelope(q: np.ndarray, delta: np.ndarray, width: float = BIN_LOG) -> 
     return order[first]
 
 
+def shortfall(chi_runs: np.ndarray, reached: np.ndarray, problem: np.ndarray
+              ) -> tuple[float, int]:
+    """How far above the constrained optimum a grid point's profile value may lie (χ²
+    units), from its independent starts (`PROFILE_STARTS`): (SHORTFALL_GAIN × the mean
+    spread |χ²_a − χ²_b| of the starts that reached the same constraint, number of grid
+    points with two or more such starts). 0 without such pairs. With exponential
+    shortfalls of mean μ per run, the spread of two runs has mean μ and the lower run a
+    95 % quantile of 1.5 μ."""
+    spreads = [float(np.ptp(chi_runs[sel])) for g in np.unique(problem)
+               if (sel := (problem == g) & reached).sum() >= 2]
+    if not spreads:
+        return 0.0, 0
+    return SHORTFALL_GAIN * float(np.mean(spreads)), len(spreads)
+
+
 def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
                noise_source, complete, members, wall_s, iterations, notes, classifier,
-               model) -> Region:
+               model, short: float = 0.0) -> Region:
     """The region of the points' (Q_lr, Q_ap, χ²) (module docstring): grid points (kind
     Q_lr, Q_ap, joint), the optimum and further members (kind member, no target). Each
     1-D profile is the lower envelope of every point over its Q (`lower_envelope`); the
@@ -537,8 +578,11 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
     valid = np.isfinite(chi)  # read at the member's own Q (module docstring)
     chi_min = float(min(np.min(chi[valid], initial=np.inf), chi_best))
     delta = chi - chi_min
+    # Profile values are upper bounds, `short` above the constrained optimum at most (95 %):
+    # a point is judged by what its profile may be.
+    judged = np.maximum(delta - short, 0.0)
     thr = np.where(kind == "joint", th2, th1)  # the optimum (Δχ² 0) is inside either way
-    inside = valid & (delta <= thr)
+    inside = valid & (judged <= thr)
     pieces: list[dict] = []
     hull: dict[str, list[float]] = {}
     on_envelope = np.zeros(kind.size, dtype=bool)
@@ -547,14 +591,16 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
         idx = cand[lower_envelope(q[cand], delta[cand])]
         on_envelope[idx] = True
         ax_pieces = []
-        for i, j in _runs(delta[idx] <= th1):
+        for i, j in _runs(judged[idx] <= th1):
             sel = idx[i:j + 1]
             lo, hi = float(q[sel].min()), float(q[sel].max())
             # The ends lie between the last kept value and its rejected neighbour.
             if i > 0:
-                lo = crossing(q[idx[i]], delta[idx[i]], q[idx[i - 1]], delta[idx[i - 1]], th1)
+                lo = crossing(q[idx[i]], delta[idx[i]], q[idx[i - 1]], delta[idx[i - 1]],
+                              th1 + short)
             if j < idx.size - 1:
-                hi = crossing(q[idx[j]], delta[idx[j]], q[idx[j + 1]], delta[idx[j + 1]], th1)
+                hi = crossing(q[idx[j]], delta[idx[j]], q[idx[j + 1]], delta[idx[j + 1]],
+                              th1 + short)
             ax_pieces.append({"axis": axis, "interval": [lo, hi],
                               "open": bool(i == 0 or j == idx.size - 1),
                               "points": int(sel.size),
@@ -581,10 +627,11 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
     # The table: grid points, the optimum and the envelopes' members (not every member).
     keep = (kind != "member") | on_envelope
     kind = np.where(kind == "member", "envelope", kind)
-    kind, t_lr, t_ap, ql, qa, chi, values, delta, reached, inside = (
-        a[keep] for a in (kind, t_lr, t_ap, ql, qa, chi, values, delta, reached, inside))
+    kind, t_lr, t_ap, ql, qa, chi, values, delta, judged, reached, inside = (
+        a[keep] for a in (kind, t_lr, t_ap, ql, qa, chi, values, delta, judged, reached,
+                          inside))
     valid = np.isfinite(chi)
-    weight = np.where(valid, np.exp(-0.5 * np.clip(delta, 0, None)), 0.0)
+    weight = np.where(valid, np.exp(-0.5 * judged), 0.0)
     clf = classifier if classifier is not None else default_classifier()
     probs = {k: float("nan") for k in CANONICAL_CLASSES}
     ok = valid & (weight > 0)
@@ -592,7 +639,7 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
         p = clf.predict_proba(ql[ok], qa[ok])
         avg = (weight[ok, None] * p).sum(axis=0) / weight[ok].sum()
         probs = {str(k): float(v) for k, v in zip(clf.classes, avg, strict=True)}
-    par_ok = valid & (delta <= th1)
+    par_ok = valid & (judged <= th1)
     par_q: dict[str, float] = {}
     par = None
     if par_ok.any():
@@ -603,12 +650,14 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
                  "grid_point": g,
                  "rule": "least asymmetric set with delta chi2 within the 1-D threshold"}
     points = {"profile": kind, "target_Q_lr": t_lr, "target_Q_ap": t_ap, "Q_lr": ql,
-              "Q_ap": qa, "chi2": chi, "delta_chi2": delta, "weight": weight,
+              "Q_ap": qa, "chi2": chi, "delta_chi2": delta, "delta_chi2_judged": judged,
+              "weight": weight,
               "reached": reached, "inside": inside,
               "complete": np.full(kind.size, complete)}
     return Region(level, float(noise_cm), noise_source, th1, th2, chi_min, points, pieces,
                   hull.get("Q_lr", []), hull.get("Q_ap", []), probs, par, par_q, complete,
-                  int(members), float(wall_s), int(iterations), notes=list(notes))
+                  int(members), float(wall_s), int(iterations), notes=list(notes),
+                  shortfall_chi2=float(short))
 
 
 def _components(mask: np.ndarray) -> list[list[tuple[int, int]]]:

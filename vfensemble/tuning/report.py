@@ -187,6 +187,10 @@ def region_lines(rep: dict[str, Any]) -> list[str]:
                  else f"{p['axis']} {iv(p['interval'])}")
         lines.append(f"  piece ({p['axis']}): {where}" + (" open (reaches the grid's end)"
                                                           if p["open"] else ""))
+    if r.get("optimizer_shortfall_chi2"):
+        lines.append(f"  widened for the search: a profile value counts "
+                     f"{r['optimizer_shortfall_chi2']:.1f} chi2 lower (the spread of two "
+                     f"starts on {r['optimizer_shortfall_pairs']} grid points)")
     lines.append("  class probabilities over the region: " + ", ".join(
         f"{k} {v:.3f}" for k, v in sorted(probs.items(), key=lambda kv: -np.nan_to_num(kv[1]))))
     gof = r.get("goodness_of_fit")

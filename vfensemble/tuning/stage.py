@@ -24,3 +24,6 @@ class StageResult:
     actions: list[str] = field(default_factory=list)
     objective: Objective | None = None
     records: list[dict] = field(default_factory=list)
+    # Other local optima the stage ended in (the losing starts of a portfolio): seeds of
+    # the region's profiles, each possibly another basin.
+    alternatives: list[ParameterSet] = field(default_factory=list)

@@ -9,9 +9,9 @@ shifting d^α_i of both layers. The fine stage's two scalings (MODEL.md section 
 rest: multiplying all m by ρ and dividing all k, κ by ρ scales f0 by 1/ρ; multiplying fold
 α's m, k, κ by σ^α keeps its natural frequency and scales its amplitude (force over
 stiffness) by about 1/σ^α. These three updates are a fixed-point iteration run for a small
-grid of damping ratios ζ_closed and subglottal pressures Ps (with nominal ζ some Appendix A
-sets, P1 among them, do not vibrate), all candidates in one ensemble launch per iteration;
-the candidate with the smallest objective J is the start.
+grid of damping ratios ζ_closed, subglottal pressures Ps and collision stiffnesses c
+(with nominal ζ some Appendix A sets, P1 among them, do not vibrate), all candidates in one
+ensemble launch per iteration; the candidate with the smallest objective J is the start.
 
 Nothing here reads a twin's generating parameters: only the waveform.
 """
@@ -29,10 +29,14 @@ from ..waveform import Waveform
 from .objective import FINE, Lengths, Objective, Tolerances, Tracker, adapt
 from .stage import StageResult
 
-# Candidate grid: factors on the base's ζ_closed and on its Ps (Appendix A: ζ_closed 0.4 to
-# 0.9 against nominal 0.4, Ps 0.008 to 0.016 cm H2O·…: factors 1 to 2.2 and 1 to 2).
+# Candidate grid: factors on the base's ζ_closed, Ps and collision stiffness c (Appendix A:
+# ζ_closed 0.4 to 0.9 against nominal 0.4, Ps 0.008 to 0.016 cm H2O·…: factors 1 to 2.2
+# and 1 to 2; c at 1/3 of nominal on 12 of the 14 sets, 1/6 on H1, nominal on P1: the
+# global search's c range, ×1/3 to ×3 of the start, reaches all of them only from a start
+# at nominal or at 1/3).
 ZETA_CLOSED_FACTORS = (1.0, 1.5, 2.0)
 PS_FACTORS = (1.0, 1.3, 1.7)
+C_FACTORS = (1.0, 1.0 / 3.0)
 ITERATIONS = 8
 GAIN_D = 0.8  # damped updates: the three corrections interact through the collisions
 GAIN_SIGMA = 0.6
@@ -69,9 +73,10 @@ def edge_stats(y: np.ndarray, fs_hz: float, n_pad: int = 8192) -> EdgeStats:
 
 
 def _members(base: ParameterSet, d_cm: np.ndarray, log_sigma: np.ndarray,
-             log_rho: np.ndarray, zc: np.ndarray, ps: np.ndarray) -> Ensemble:
+             log_rho: np.ndarray, zc: np.ndarray, ps: np.ndarray, cf: np.ndarray
+             ) -> Ensemble:
     """Candidates (K) from the base: rest positions d (K, 2, 2, n), per-fold log σ (K, 2),
-    log ρ (K,), ζ_closed factor (K,), Ps factor (K,)."""
+    log ρ (K,), ζ_closed factor (K,), Ps factor (K,), collision stiffness factor (K,)."""
     k_n = d_cm.shape[0]
     sig = np.exp(log_sigma)[:, :, None, None]  # (K, 2, 1, 1) over layer and segment
     rho = np.exp(log_rho)[:, None, None, None]
@@ -80,17 +85,17 @@ def _members(base: ParameterSet, d_cm: np.ndarray, log_sigma: np.ndarray,
     kappa = base.kappa[None] * sig / rho
     fields = {"m": m, "k": k, "kappa": kappa, "d": d_cm,
               "zeta_closed": base.zeta_closed[None] * zc[:, None, None, None],
+              "c": base.c[None] * cf[:, None, None, None],
               "Ps": np.full(k_n, float(base.Ps)) * ps}
     return Ensemble.from_arrays(base.n, base.body, base.aero, base=base, size=k_n, **fields)
 
 
 def data_driven_start(target: Waveform, base: ParameterSet, tracker: Tracker,
                       tol: Tolerances | None = None, *, lengths: Lengths = FINE,
-                      dt_ms: float | None = None, iterations: int = ITERATIONS,
-                      zeta_closed_factors: tuple = ZETA_CLOSED_FACTORS,
-                      ps_factors: tuple = PS_FACTORS) -> StageResult:
+                      dt_ms: float | None = None, iterations: int = ITERATIONS
+                      ) -> StageResult:
     """Fixed-point estimate of d (per fold and segment, both layers shifted together),
-    per-fold σ and the common ρ for every (ζ_closed, Ps) candidate; returns the candidate
+    per-fold σ and the common ρ for every (ζ_closed, Ps, c) candidate; returns the candidate
     with the smallest J over all iterations (objective.Objective on `lengths`) as the
     stage "start". Members count against `tracker`."""
     tol = tol or Tolerances()
@@ -100,10 +105,9 @@ def data_driven_start(target: Waveform, base: ParameterSet, tracker: Tracker,
     skip = int(round(lg.transient_ms * fs / 1000.0))
     exp = edge_stats(np.asarray(target.data, dtype=np.float64)[None, :n_exp], fs)
     nseg = base.n
-    grid = [(z, p) for z in zeta_closed_factors for p in ps_factors]
+    grid = [(z, p, c) for z in ZETA_CLOSED_FACTORS for p in PS_FACTORS for c in C_FACTORS]
     k_n = len(grid)
-    zc = np.array([g[0] for g in grid])
-    psf = np.array([g[1] for g in grid])
+    zc, psf, cf = (np.array([g[j] for g in grid]) for j in range(3))
     d = np.repeat(np.asarray(base.d, dtype=np.float64)[None], k_n, axis=0)
     log_sigma = np.zeros((k_n, 2))
     log_rho = np.zeros(k_n)
@@ -113,14 +117,14 @@ def data_driven_start(target: Waveform, base: ParameterSet, tracker: Tracker,
     for it in range(iterations + 1):
         if tracker.remaining < k_n:
             break
-        ens = _members(base, d, log_sigma, log_rho, zc, psf)
+        ens = _members(base, d, log_sigma, log_rho, zc, psf, cf)
         ev = obj(ens, f"start: data-driven iteration {it}", keep_aligned=False)
         done += 1
         i = ev.best()
         if ev.objective[i] < best_j:
-            z, p = grid[i]
+            z, p, c = grid[i]
             best_j, best_row = float(ev.objective[i]), ev.row(i)
-            best_info = (f"iteration {it}: ζ_closed ×{z:g}, Ps ×{p:g}, σ_L "
+            best_info = (f"iteration {it}: ζ_closed ×{z:g}, Ps ×{p:g}, c ×{c:.3g}, σ_L "
                          f"{np.exp(log_sigma[i, 0]):.3f}, σ_R {np.exp(log_sigma[i, 1]):.3f}, "
                          f"ρ {np.exp(log_rho[i]):.3f}; J {best_j:.4g}")
         if it == iterations:
@@ -147,7 +151,7 @@ def data_driven_start(target: Waveform, base: ParameterSet, tracker: Tracker,
         log_sigma = np.clip(log_sigma, np.log(0.3), np.log(3.0))
         log_rho = np.clip(log_rho, np.log(0.3), np.log(3.0))
     best = obj.best_set if obj.best_set is not None else base
-    actions = [f"start: data-driven ({done} objective calls over {k_n} (ζ_closed, Ps) "
+    actions = [f"start: data-driven ({done} objective calls over {k_n} (ζ_closed, Ps, c) "
                f"candidates); best at {best_info}"]
     reached = tol.met_row(best_row)
     return StageResult("start", best.replace(name=f"{base.name or 'set'} (data-driven start)"),

@@ -37,10 +37,11 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     """Tune `start` to `target` (cm) by `method` (thesis, global or both).
 
     Option `region`: then the region of the (Q_lr, Q_ap) plane the waveform allows
-    (`region.profile_region` around the tuned set and the near-optimal sets farthest from
-    it on the plane) is computed too, `TuneResult.region`, and the report leads with it
-    (`report.add_region`); the CLI's default. Method both then runs the global search
-    after the thesis stages even when they reach the tolerances.
+    (`region.profile_region` around the tuned set, the other starts' sets and the
+    near-optimal sets farthest from it on the plane) is computed too, `TuneResult.region`,
+    and the report leads with it (`report.add_region`); the CLI's default. Method both
+    then runs the global search after the thesis stages even when they reach the
+    tolerances.
 
     Option `data_start`: first move `start` to the data-driven start (`start.py`: rest
     positions, per-fold and common scalings, ζ_closed and Ps estimated from the waveform),
@@ -112,8 +113,8 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
             if stages[-1].row["objective"] <= _final_j(stages[:-1]):
                 best = stages[-1].best
             else:
-                stages[-1].actions.append("global: no better than the thesis stages; kept "
-                                          "their set")
+                stages[-1].actions.append(f"global: no better than the {stages[-2].name} "
+                                          "stage; kept its set")
         else:
             stages.append(StageResult("global", best, stages[-1].row if stages else {}, 0, 0.0,
                                       False, ["global: budget exhausted before the search"]))
@@ -121,7 +122,8 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
     out.trajectory = trajectory
     if region is not None:
         dims = WIDE_DIMENSIONS if data_start else DIMENSIONS
-        seeds = [best] + _far_seeds(out, best)
+        others = [a for s in stages if s.best is best for a in s.alternatives]
+        seeds = [best] + others + _far_seeds(out, best)
         out.region = profile_region(
             target, seeds, lengths=lengths, tol=tol, dims=dims, dt_ms=dt_ms,
             level=region.level, noise_cm=region.noise_cm, noise_source=region.noise_source,
@@ -206,11 +208,13 @@ def _portfolio(target: Waveform, base: ParameterSet, tol: Tolerances, tracker: T
     records += [rec for r in runs for rec in r.records]
     return StageResult("global", best.best, best.row, sum(r.members for r in runs) + starts,
                        sum(r.wall_s for r in runs), best.reached, actions, best.objective,
-                       records)
+                       records, [r.best for r in runs if r is not best])
 
 
 def _final_j(stages: list[StageResult]) -> float:
-    fine = [s for s in stages if s.name == "fine"]
-    return fine[-1].row.get("objective", np.inf) if fine else np.inf
+    """J of the set the stages before the global search hand over (the thesis' fine stage
+    or the data-driven start): the search's set replaces it only when no worse."""
+    done = [s for s in stages if s.name in ("fine", "start")]
+    return done[-1].row.get("objective", np.inf) if done else np.inf
 
 
