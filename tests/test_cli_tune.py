@@ -32,6 +32,8 @@ def h1_out(tmp_path_factory):
 
 def test_writes_params_report_and_recording(h1_out):
     out, stdout = h1_out
+    # --method thesis: no data-driven start unless asked for.
+    assert json.loads((out / "report.json").read_text())["stages"][0]["name"] != "start"
     assert {p.name for p in out.iterdir()} == {"params.toml", "report.json", "report.md",
                                                "tuning.rrd"}
     rep = json.loads((out / "report.json").read_text())
@@ -218,13 +220,16 @@ def test_region_leads_the_report_and_is_written(region_out):
     assert reg["noise_cm"] == pytest.approx(1.2 / 256) and "--noise-px" in reg["noise_source"]
     gof = reg["goodness_of_fit"]  # a given noise: is the best fit as good as it allows?
     assert gof["dof"] > 1000 and 0.0 <= gof["p_value"] <= 1.0
-    assert rep["point"]["delta_chi2"] <= reg["threshold_1d"]
+    assert rep["point"]["delta_chi2_judged"] <= reg["threshold_1d"]
+    assert rep["point"]["delta_chi2"] <= reg["threshold_1d"] + reg["optimizer_shortfall_chi2"]
     assert set(rep["class_probabilities"]) == {"healthy", "nodule", "polyp", "paralysis"}
     assert sum(rep["class_probabilities"].values()) == pytest.approx(1.0)
     assert rep["Q_lr"] == rep["point"]["Q_lr"] and "best_fit" in rep
     table = pq.read_table(out / "region.parquet")
     assert table.schema.metadata[b"complete"] == b"true"
     assert table.num_rows == reg["grid_points"] and all(table.column("complete").to_pylist())
+    # With a region and no --method thesis, the tune begins at the data-driven start.
+    assert rep["stages"][0]["name"] == "start"
     # The region leads: the printed summary and report.md start with it.
     assert stdout.splitlines()[1].startswith("Region at level 0.95")
     md = (out / "report.md").read_text()

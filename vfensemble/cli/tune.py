@@ -91,10 +91,13 @@ def tune(
                                   "(thesis, then global where the tolerances are not met, "
                                   "or always when the region is computed)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the global search."),
-    data_start: bool = typer.Option(False, "--data-start", help="Start from rest positions, "
-                                    "scalings, zeta_closed and Ps estimated from the waveform, "
-                                    "then the global search (d per layer, zeta) on the "
-                                    "settled window (60 ms onset dropped)."),
+    data_start: bool = typer.Option(None, "--data-start/--no-data-start", help="Start from "
+                                    "rest positions, scalings, zeta_closed, Ps and c "
+                                    "estimated from the waveform, then the global search (d "
+                                    "per layer, zeta) on the settled window (60 ms onset "
+                                    "dropped) \\[default: on when the region is computed "
+                                    "and --method is not thesis: the region needs a fit at "
+                                    "the noise floor]."),
     starts: int = typer.Option(1, "--starts", help="Independent global searches (seeds "
                                "SEED, SEED+1, ...; the budget split between them); the "
                                "lowest objective wins."),
@@ -168,6 +171,8 @@ def tune(
         target = load_target(waveform, cm_per_px)
         ps = start_set(model.value, start, subject)
         region = None
+        if data_start is None:
+            data_start = not no_region and method.value != "thesis"
         if not no_region:
             noise, source = noise_of(target, noise_px, noise_cm)
             region = RegionSpec(level=level, noise_cm=noise, noise_source=source,

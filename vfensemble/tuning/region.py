@@ -647,8 +647,9 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
         g = int(cand[np.argmin(np.log(ql[cand]) ** 2 + np.log(qa[cand]) ** 2)])
         par = ParameterSet.from_vector(values[g], *model, name="parsimonious")
         par_q = {"Q_lr": float(ql[g]), "Q_ap": float(qa[g]), "delta_chi2": float(delta[g]),
-                 "grid_point": g,
-                 "rule": "least asymmetric set with delta chi2 within the 1-D threshold"}
+                 "delta_chi2_judged": float(judged[g]), "grid_point": g,
+                 "rule": "least asymmetric set with delta chi2 (less the optimizer's "
+                         "shortfall) within the 1-D threshold"}
     points = {"profile": kind, "target_Q_lr": t_lr, "target_Q_ap": t_ap, "Q_lr": ql,
               "Q_ap": qa, "chi2": chi, "delta_chi2": delta, "delta_chi2_judged": judged,
               "weight": weight,
