@@ -156,6 +156,9 @@ def load_split(root: Path) -> list[Frame]:
     return out
 
 
+SMALL_PX = 100  # a glottis of fewer native pixels than this is "small" (`--small-weight`)
+
+
 def grey(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     if image.ndim == 2:
         return image
@@ -254,6 +257,9 @@ def main() -> None:
     ap.add_argument("--whole", type=float, default=0.35,
                     help="fraction of samples that are whole frames (the rest are crops)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--small-weight", type=float, default=1.0,
+                    help=f"sampling weight of frames whose glottis covers fewer than {SMALL_PX} "
+                         "native px (nearly closed: where the per-frame Dice is lost); others 1")
     ap.add_argument("--init", type=Path, default=None,
                     help="start from these weights (.pt written by an earlier run, or its .onnx)")
     # One thread: on 2 shared cores, two OpenMP threads wait on each other (measured 6x slower)
@@ -265,6 +271,11 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     frames = load_split(args.data)
     print(f"{len(frames)} frames to fit, {sum(f.box is None for f in frames)} closed", flush=True)
+    small = np.array([0 < f.mask.sum() < SMALL_PX for f in frames])
+    weights = np.where(small, args.small_weight, 1.0)
+    weights /= weights.sum()
+    print(f"{small.sum()} frames with a glottis below {SMALL_PX} px, sampled with weight "
+          f"{args.small_weight}", flush=True)
     model = UNet()
     frozen = args.init is not None and args.init.suffix == ".onnx"
     if frozen:
@@ -281,7 +292,10 @@ def main() -> None:
     t0 = time.time()
     running = 0.0
     for step in range(args.steps):
-        idx = rng.integers(0, len(frames), size=args.batch)
+        if args.small_weight == 1.0:  # uniform: the random stream of the earlier runs
+            idx = rng.integers(0, len(frames), size=args.batch)
+        else:
+            idx = rng.choice(len(frames), size=args.batch, p=weights)
         pairs = [sample(frames[i], rng, rng.random() < args.whole) for i in idx]
         x = np.stack([standardise(p[0]) for p in pairs])[:, None].astype(np.float32)
         y = np.stack([p[1] for p in pairs])[:, None].astype(np.float32)
