@@ -37,7 +37,7 @@ from ..errors import VideoError
 INPUT_HW = (128, 128)  # network input (rows, cols)
 MODEL_FILE = "glottis_unet.onnx"
 DETECT_LOGIT = 3.0  # locating pass: a glottis candidate is a region of logits above this
-MASK_LOGIT = 1.0  # segmenting pass: glottis where the logit exceeds this
+MASK_LOGIT = 0.0  # segmenting pass: glottis where the logit exceeds this
 CROP_GAIN = 1.7  # crop side per px of the candidate box's longer side
 CROP_MARGIN_PX = 20.0  # plus this many native pixels
 MIN_CROP_PX = 40.0  # the smallest crop side (native pixels)
