@@ -1,6 +1,7 @@
 """Calibration of the region (issue 11 sections 2 and 5): `tune` with its region on every
 calibration twin (vfensemble/data/synthetic/calibration: sets not in the thesis, two per
-class, made at the tuning model's own RK4 step, 1 px noise), each from the nominal set.
+class, made at the tuning model's own RK4 step, 1 px noise), each from the nominal set, as
+the CLI's default `tune` with its region runs (the data-driven start, then the global search).
 Per twin: the region, whether it covers the true (Q_lr, Q_ap), its widths, the class
 probabilities, the tune's and the region's wall time (the tune without its region is the
 baseline of the same run); and the coverage count. Not a test: a shared machine is noisy.
@@ -58,8 +59,9 @@ def main() -> None:
     ap.add_argument("--grid", type=int, default=RegionSpec.n_lr)
     ap.add_argument("--iterations", type=int, default=RegionSpec.max_iterations)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--data-start", action="store_true",
-                    help="tune with the data-driven start (d per layer and zeta searched)")
+    ap.add_argument("--no-data-start", action="store_true",
+                    help="the thesis stages first, as `tune --no-data-start` (the CLI's "
+                         "default with a region is the data-driven start)")
     ap.add_argument("--starts", type=int, default=1,
                     help="independent global searches, each with the whole --budget")
     ap.add_argument("--json", default=None, help="append one JSON line per twin here")
@@ -75,9 +77,9 @@ def main() -> None:
         wf = read_waveform(CALIBRATION_DIR / f"{name}.csv")
         truth = wf.meta
         t0 = time.perf_counter()
-        res = tune(wf, nominal(), method="global" if args.data_start else "both",
-                   budget=args.budget * args.starts, seed=args.seed, region=spec,
-                   data_start=args.data_start, starts=args.starts)
+        data_start = not args.no_data_start
+        res = tune(wf, nominal(), method="both", budget=args.budget * args.starts,
+                   seed=args.seed, region=spec, data_start=data_start, starts=args.starts)
         wall = time.perf_counter() - t0
         reg, rep = res.region, res.report
         c_lr, c_ap = covers(reg.q_lr, truth["Q_lr"]), covers(reg.q_ap, truth["Q_ap"])
@@ -94,12 +96,12 @@ def main() -> None:
                "tolerances_met": rep["final"]["reached_tolerances"],
                "objective": rep["final"]["objective"],
                "tune_s": wall - reg.wall_s, "region_s": reg.wall_s,
-               "tune_members": rep["members_evaluated"], "data_start": args.data_start,
+               "tune_members": rep["members_evaluated"], "data_start": data_start,
                "starts": args.starts,
                "fit_quality": fit_quality(wf, {"truth": params_from_mapping(
                    {"absolute": truth["params_absolute"]}), "tuned": res.best,
                    **({"parsimonious": reg.parsimonious} if reg.parsimonious else {})},
-                   SETTLED if args.data_start else FINE), "region_members": reg.members,
+                   SETTLED if data_start else FINE), "region_members": reg.members,
                # The profiles themselves (region.parquet's columns), for the README's plots.
                "profile": {k: [v if isinstance(v, str) else float(v) for v in col]
                            for k, col in reg.frame()[["profile", "Q_lr", "Q_ap",
