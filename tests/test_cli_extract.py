@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
@@ -108,6 +109,13 @@ def _bad_inputs(tmp: Path) -> dict[str, tuple[list, str]]:
     (tmp / "junk.mp4").write_bytes(np.random.default_rng(1).bytes(3000))
     np.save(tmp / "empty.npy", np.zeros((0, 16, 16), np.uint8))
     np.save(tmp / "flat.npy", np.full((10, 32, 32), 120, np.uint8))
+    # Tissue-like texture with sensor noise, static: both segmenters find a dark patch in
+    # it, which never opens or closes.
+    rng_t = np.random.default_rng(5)
+    tex = cv2.GaussianBlur(rng_t.normal(0.0, 1.0, (256, 256)), (0, 0), 6)
+    tex = 140 + 25 * tex / tex.std()
+    np.save(tmp / "texture.npy", np.clip(tex + rng_t.normal(0, 3, (30, 256, 256)), 0, 255
+                                         ).astype(np.uint8))
     np.save(tmp / "small_mask.npy", np.zeros((30, 256, 256), bool))
     rng = np.random.default_rng(2)
     (tmp / "junk.onnx").write_bytes(rng.bytes(2000))
@@ -118,6 +126,11 @@ def _bad_inputs(tmp: Path) -> dict[str, tuple[list, str]]:
         "mask size": ([BAGLS / "clip0.mp4", "--mask", tmp / "small_mask.npy"],
                       "the video is 30 frames of 512x256"),
         "no glottis": ([tmp / "flat.npy", "--fps", 4000], "no glottis found"),
+        "static texture": ([tmp / "texture.npy", "--fps", 4000],
+                           "nothing glottis-like: the region the network segmenter found "
+                           "does not change between frames"),
+        "static texture, classical": ([tmp / "texture.npy", "--fps", 4000, "--segmenter",
+                                       "classical"], "the region the classical segmenter"),
         "network unreadable": ([BAGLS / "clip0.mp4", "--model", tmp / "junk.onnx"],
                                f"{tmp / 'junk.onnx'}: not a network OpenCV can load"),
         "network missing": ([BAGLS / "clip0.mp4", "--model", tmp / "none.onnx"],
@@ -128,7 +141,8 @@ def _bad_inputs(tmp: Path) -> dict[str, tuple[list, str]]:
 
 
 @pytest.mark.parametrize("case", ["missing", "zero frames", "undecodable", "mask size",
-                                  "no glottis", "network unreadable",
+                                  "no glottis", "static texture",
+                                  "static texture, classical", "network unreadable",
                                   "network missing", "both scales"])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, case):
     args, message = _bad_inputs(tmp_path)[case]

@@ -27,6 +27,20 @@ from .video import capture_rate, read_frames
 
 SEGMENTERS = ("network", "classical")
 DEFAULT_SEGMENTER = "network"  # benchmarks/results/segmentation.json: the better one
+# A glottis vibrates: the pixels a segmenter finds must change between frames at least this
+# many times more than the frame's tissue does (`temporal_contrast`; measured in the README).
+MIN_TEMPORAL_CONTRAST = 2.0
+TISSUE_SD_FLOOR = 0.5  # grey levels: a noiseless rendered video still has a finite contrast
+
+
+def temporal_contrast(frames: np.ndarray, masks: np.ndarray) -> float:
+    """How much the segmented region changes between frames against the tissue: the mean
+    temporal standard deviation of the grey levels (T, H, W) over the pixels any mask holds,
+    over the median one of the pixels none holds (floored at TISSUE_SD_FLOOR)."""
+    found = np.asarray(masks, dtype=bool).any(axis=0)
+    sd = np.asarray(frames, dtype=np.float64).std(axis=0)
+    tissue = float(np.median(sd[~found])) if (~found).any() else 0.0
+    return float(sd[found].mean()) / max(tissue, TISSUE_SD_FLOOR)
 
 
 @dataclass
@@ -75,7 +89,9 @@ def extract(video: str | os.PathLike, mask: str | os.PathLike | None = None, *,
     `fractions` of the glottal length from the anterior end (default ventral, medial,
     dorsal at 25/50/75 %). `segmenter`: network (the U-Net of `network`, file `model`,
     default the shipped one) or classical (`segment`); ignored with `mask`. Raises
-    `VideoError` for unusable input or when no frame shows a glottis.
+    `VideoError` for unusable input, when no frame shows a glottis, or when what the
+    segmenter found does not change between frames (`temporal_contrast` below
+    MIN_TEMPORAL_CONTRAST: not a vibrating glottis).
     """
     if segmenter not in SEGMENTERS:
         raise VideoError(f"segmenter must be one of {', '.join(SEGMENTERS)}, got {segmenter!r}")
@@ -105,6 +121,15 @@ def extract(video: str | os.PathLike, mask: str | os.PathLike | None = None, *,
     if not masks.any():
         raise VideoError(f"{video}: no glottis found in any of the {len(frames)} frames "
                          f"(segmenter {segmenter if mask is None else 'given masks'})")
+    if mask is None and len(frames) > 1:
+        # A static texture, a highlight or the vignette can look like a dark slit in one
+        # frame; only a glottis opens and closes.
+        contrast = temporal_contrast(frames, masks)
+        if contrast < MIN_TEMPORAL_CONTRAST:
+            raise VideoError(f"{video}: nothing glottis-like: the region the {segmenter} "
+                             f"segmenter found does not change between frames (temporal "
+                             f"contrast {contrast:.2f}; a vibrating glottis gives at least "
+                             f"{MIN_TEMPORAL_CONTRAST:g})")
     axes = clip_axes(masks, axis_mode, anterior, left_fold)
     if axes is None:
         raise VideoError(f"{video}: no glottis large enough for an axis in any frame")
