@@ -82,3 +82,21 @@ def test_f0_profile_compares_a_member_at_the_mass_scale_that_matches_the_experim
     m_scaled = ev.values[0][Ensemble.from_sets([truth]).layout.slices["m"]]
     assert np.allclose(m_scaled, truth.m.ravel(), rtol=5e-3)
     assert back is None or np.allclose(back.m, truth.m, rtol=5e-3)
+
+
+def test_f0_profile_in_chunks_gives_the_same_evaluation(monkeypatch):
+    # A region's profiles launch thousands of members at once; the f0 profile simulates
+    # them in chunks of bounded memory, with results identical to one launch.
+    import vfensemble.tuning.objective as objective
+
+    wf = read_waveform(SYNTHETIC_DIR / "H1.csv")
+    sp = space(subject("H1"))
+    x = np.clip(0.5 + 0.05 * np.random.default_rng(0).normal(size=(12, sp.dim)), 0, 1)
+    whole = Objective(wf, SETTLED, Tolerances(), Tracker(), fit_f0=True)(
+        sp.ensemble(x), residuals=True)
+    monkeypatch.setattr(objective, "STRETCH_CHUNK_MB", 1.0)  # a few members per chunk
+    parts = Objective(wf, SETTLED, Tolerances(), Tracker(), fit_f0=True)(
+        sp.ensemble(x), residuals=True)
+    assert np.array_equal(whole.objective, parts.objective, equal_nan=True)
+    assert np.array_equal(whole.misfit_cm2, parts.misfit_cm2, equal_nan=True)
+    assert np.array_equal(whole.stretch, parts.stretch)

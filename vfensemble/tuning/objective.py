@@ -27,7 +27,7 @@ from ..analysis import interpolated_fft
 from ..analysis.alignment import shift_signal
 from ..ensemble import Ensemble
 from ..params import ParameterSet
-from ..simulate import DEFAULT_DT_MS, simulate
+from ..simulate import DEFAULT_DT_MS, iter_chunks, simulate
 from ..waveform import Waveform
 from .scoring import (  # noqa: F401  (the stage lengths and tolerances tuning callers use)
     COARSE,
@@ -47,6 +47,9 @@ from .scoring import (  # noqa: F401  (the stage lengths and tolerances tuning c
 # oversampling of the simulated edges that the stretch is interpolated from.
 F0_STRETCH_MAX = 1.1
 F0_OVERSAMPLE_MAX = 10
+# Oversampled output simulated per chunk by the f0 profile (MB): a region's profiles launch
+# thousands of members, whose output at k × fs would not fit in memory at once.
+STRETCH_CHUNK_MB = 500.0
 
 
 class BudgetExhausted(Exception):
@@ -166,34 +169,40 @@ class Objective:
 
     def _stretched(self, ens: Ensemble) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The f0 profile (module docstring): model edges (N, samples − skip, C) resampled
-        at x(r t), the divergence flags and the stretch r (N,)."""
+        at x(r t), the divergence flags and the stretch r (N,). Simulated in chunks of at
+        most STRETCH_CHUNK_MB of oversampled output, each resampled before the next: the
+        profiles of a large region grid launch thousands of members at once."""
         dt = self.dt_ms if self.dt_ms is not None else DEFAULT_DT_MS
         decim = int(round(1000.0 / self.fs / dt))
         k = max(q for q in range(1, F0_OVERSAMPLE_MAX + 1) if decim % q == 0)
         n_out = int(np.floor(self.lengths.sim_ms * self.fs / 1000.0 + 1e-9))
-        res = simulate(ens, duration_ms=self.lengths.sim_ms * F0_STRETCH_MAX + 4000.0 / self.fs,
-                       dt_ms=self.dt_ms, fs_hz=self.fs * k)
-        fine = res.edges  # (N, M, C) at k × fs
-        coarse = fine[:, ::k]
         n_w = min(self.lengths.n_fft, self.exp.shape[0])
         if self._f_exp is None:  # the experiment's mean f0, once per objective
             self._f_exp = float(np.nanmean(interpolated_fft(
                 self.exp[:n_w], self.fs, n_fft=self.lengths.n_fft, axis=-2).f0_hz))
         f_exp = self._f_exp
-        win = coarse[:, self.skip:self.skip + n_w]
-        ok = np.isfinite(win).all(axis=(1, 2)) & ~res.diverged
-        f_mod = np.full(len(ens), np.nan)
-        if ok.any():
-            f_mod[ok] = np.nanmean(interpolated_fft(win[ok], self.fs, n_fft=self.lengths.n_fft,
-                                                    axis=-2).f0_hz, axis=-1)
-        r = np.where(np.isfinite(f_mod) & (f_mod > 0), f_exp / np.where(f_mod > 0, f_mod, 1.0),
-                     1.0)
-        r = np.clip(r, 1.0 / F0_STRETCH_MAX, F0_STRETCH_MAX)
-        pos = r[:, None] * (np.arange(self.skip, n_out) * k)[None, :]
-        safe = np.where(np.isfinite(fine), fine, 0.0)
-        model = shift_signal(safe, pos)
-        model[~np.isfinite(fine).all(axis=(1, 2))] = np.nan
-        return model, res.diverged, r
+        n_m = len(ens)
+        model = np.full((n_m, n_out - self.skip, self.exp.shape[1]), np.nan)
+        diverged = np.zeros(n_m, dtype=bool)
+        stretch = np.ones(n_m)
+        for sel, res in iter_chunks(ens, duration_ms=self.lengths.sim_ms * F0_STRETCH_MAX
+                                    + 4000.0 / self.fs, dt_ms=self.dt_ms, fs_hz=self.fs * k,
+                                    budget_mb=STRETCH_CHUNK_MB):
+            fine = res.edges  # (n, M, C) at k × fs
+            win = fine[:, ::k][:, self.skip:self.skip + n_w]
+            ok = np.isfinite(win).all(axis=(1, 2)) & ~res.diverged
+            f_mod = np.full(fine.shape[0], np.nan)
+            if ok.any():
+                f_mod[ok] = np.nanmean(interpolated_fft(
+                    win[ok], self.fs, n_fft=self.lengths.n_fft, axis=-2).f0_hz, axis=-1)
+            r = np.where(np.isfinite(f_mod) & (f_mod > 0),
+                         f_exp / np.where(f_mod > 0, f_mod, 1.0), 1.0)
+            r = np.clip(r, 1.0 / F0_STRETCH_MAX, F0_STRETCH_MAX)
+            pos = r[:, None] * (np.arange(self.skip, n_out) * k)[None, :]
+            part = shift_signal(np.where(np.isfinite(fine), fine, 0.0), pos)
+            part[~np.isfinite(fine).all(axis=(1, 2))] = np.nan
+            model[sel], diverged[sel], stretch[sel] = part, res.diverged, r
+        return model, diverged, stretch
 
     def noise_floor(self, noise_cm: float) -> float:
         """`scoring.noise_floor` of this objective's experiment."""
