@@ -455,13 +455,11 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
         # A grid point's value: the lowest of its starts' (each already its envelope).
         own = lookup(x)
         runs = envelope(own)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            miss = np.maximum(np.nan_to_num(np.abs(np.log(own[1] / cur["t_lr"])), nan=0.0),
-                              np.nan_to_num(np.abs(np.log(own[2] / cur["t_ap"])), nan=0.0))
-        short, pairs = shortfall(own[0], np.isfinite(own[0]) & (miss <= REACHED_LOG), prob)
-        pick = np.array([np.flatnonzero(prob == g)[np.argmin(np.where(
-            np.isfinite(runs[0][prob == g]), runs[0][prob == g], np.inf))]
-            for g in range(len(problems))])
+        short, pairs = shortfall(own[0], met_constraint(*own[:3], cur["t_lr"], cur["t_ap"]),
+                                 prob)
+        # `prob` holds each grid point's starts side by side.
+        per = np.where(np.isfinite(runs[0]), runs[0], np.inf).reshape(len(problems), -1)
+        pick = np.arange(len(problems)) * per.shape[1] + np.argmin(per, axis=1)
         chi, ql, qa, vals = (a[pick] for a in runs)
         m_chi, m_ql, m_qa, m_vals = (np.concatenate(a) for a in zip(*store, strict=True))
         # The best member found anywhere belongs to both profiles (Δχ² = 0 there), also
@@ -488,8 +486,7 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
                          vals, ref, level,
                          sigma, source, complete, tracker.members - m0,
                          time.perf_counter() - t0, iterations, notes, classifier,
-                         (n, body, aero), short)
-        reg.shortfall_pairs = pairs
+                         (n, body, aero), short, pairs)
         if not from_data:
             dof = win * c * white - d - 1
             reg.goodness_of_fit = {"chi2_min": float(bc), "dof": float(dof),
@@ -544,6 +541,16 @@ def lower_envelope(q: np.ndarray, delta: np.ndarray, width: float = BIN_LOG) -> 
     return order[first]
 
 
+def met_constraint(chi: np.ndarray, ql: np.ndarray, qa: np.ndarray, t_lr: np.ndarray,
+                   t_ap: np.ndarray) -> np.ndarray:
+    """Points with a finite χ² whose (Q_lr, Q_ap) lie within REACHED_LOG of their targets
+    (a NaN target: no constraint on that axis)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        miss = np.maximum(np.nan_to_num(np.abs(np.log(ql / t_lr)), nan=0.0),
+                          np.nan_to_num(np.abs(np.log(qa / t_ap)), nan=0.0))
+    return np.isfinite(chi) & (miss <= REACHED_LOG)
+
+
 def shortfall(chi_runs: np.ndarray, reached: np.ndarray, problem: np.ndarray
               ) -> tuple[float, int]:
     """How far above the constrained optimum a grid point's profile value may lie (χ²
@@ -561,7 +568,7 @@ def shortfall(chi_runs: np.ndarray, reached: np.ndarray, problem: np.ndarray
 
 def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
                noise_source, complete, members, wall_s, iterations, notes, classifier,
-               model, short: float = 0.0) -> Region:
+               model, short: float = 0.0, pairs: int = 0) -> Region:
     """The region of the points' (Q_lr, Q_ap, χ²) (module docstring): grid points (kind
     Q_lr, Q_ap, joint), the optimum and further members (kind member, no target). Each
     1-D profile is the lower envelope of every point over its Q (`lower_envelope`); the
@@ -571,10 +578,7 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
 
     th1 = float(chi2.ppf(level, 1))
     th2 = float(chi2.ppf(level, 2))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        miss = np.maximum(np.nan_to_num(np.abs(np.log(ql / t_lr)), nan=0.0),
-                          np.nan_to_num(np.abs(np.log(qa / t_ap)), nan=0.0))
-    reached = np.isfinite(chi) & (miss <= REACHED_LOG)
+    reached = met_constraint(chi, ql, qa, t_lr, t_ap)
     valid = np.isfinite(chi)  # read at the member's own Q (module docstring)
     chi_min = float(min(np.min(chi[valid], initial=np.inf), chi_best))
     delta = chi - chi_min
@@ -658,7 +662,7 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
     return Region(level, float(noise_cm), noise_source, th1, th2, chi_min, points, pieces,
                   hull.get("Q_lr", []), hull.get("Q_ap", []), probs, par, par_q, complete,
                   int(members), float(wall_s), int(iterations), notes=list(notes),
-                  shortfall_chi2=float(short))
+                  shortfall_chi2=float(short), shortfall_pairs=int(pairs))
 
 
 def _components(mask: np.ndarray) -> list[list[tuple[int, int]]]:

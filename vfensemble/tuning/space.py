@@ -72,7 +72,7 @@ def space(base: ParameterSet, dims: tuple = DIMENSIONS) -> Space:
     names, fields, kinds, index, lo, hi = [], [], [], [], [], []
     for f, kind, a, b in dims:
         # The base is the centre (0.5) of every coordinate: callers start there.
-        if not np.isclose(a * b if kind == "log" else -a, 1.0 if kind == "log" else b):
+        if not np.isclose(np.log(a) + np.log(b) if kind == "log" else a + b, 0.0):
             raise ValueError(f"space: bounds of {f} ({a:g}, {b:g}) do not centre the base")
         if f in ("Ps", "zeta_open", "zeta_closed"):
             entries = [(f, ())]
