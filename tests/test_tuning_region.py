@@ -16,6 +16,7 @@ from vfensemble.tuning.region import (
     RegionSpec,
     _summarize,
     crossing,
+    down_to_symmetry,
     grid,
     profile_region,
     shortfall,
@@ -128,8 +129,21 @@ def test_the_optimizer_shortfall_comes_from_starts_that_reached_the_same_constra
     reached = np.array([True, True, True, False, True, True])
     problem = np.array([0, 0, 1, 1, 2, 2])
     s, pairs = shortfall(chi, reached, problem)
-    assert pairs == 2 and s == pytest.approx(1.5 * (12.0 + 4.0) / 2)
+    # Two runs: the spread estimates μ, the lower run's 95 % quantile is μ ln(20) / 2.
+    assert pairs == 2 and s == pytest.approx(np.log(20) / 2 * (12.0 + 4.0) / 2)
     assert shortfall(chi, np.zeros(6, bool), problem) == (0.0, 0)
+    # Three runs: the range of three estimates 1.5 μ, the lowest run's quantile μ ln(20) / 3.
+    s3, pairs3 = shortfall(np.array([100.0, 109.0, 103.0]), np.ones(3, bool), np.zeros(3))
+    assert pairs3 == 1 and s3 == pytest.approx(9.0 / 1.5 * np.log(20) / 3)
+
+
+def test_the_shortfall_quantile_holds_for_exponential_runs():
+    # Simulated starts with exponential shortfalls of mean 10: the lowest of three lies
+    # above the stated shortfall in about 5 % of grid points.
+    rng = np.random.default_rng(0)
+    runs = rng.exponential(10.0, size=(4000, 3))
+    s, _ = shortfall(runs.ravel(), np.ones(runs.size, bool), np.repeat(np.arange(4000), 3))
+    assert np.mean(runs.min(axis=1) > s) == pytest.approx(0.05, abs=0.01)
 
 
 def test_the_shortfall_widens_the_region_by_what_the_search_may_have_missed():
@@ -157,6 +171,15 @@ def test_grid_is_dense_near_the_best_fit_and_stops_at_one():
     assert g.min() == pytest.approx(1.0) and 1.2 in g
     steps = np.diff(np.log(g))
     assert steps[-1] > 3 * steps[len(steps) // 2]
+
+
+def test_grids_continue_down_to_symmetry():
+    g0 = grid(2.0, 7)  # stops at 2.0 exp(-0.3) = 1.48
+    g = down_to_symmetry(g0)
+    assert g.min() == pytest.approx(1.0) and set(g0) <= set(g)
+    assert np.all(np.diff(np.log(g[g <= g0.min()])) <= 0.1 + 1e-9)
+    near = grid(1.05, 7)
+    assert np.array_equal(down_to_symmetry(near), near)
 
 
 @pytest.mark.parametrize("kw, needle", [({"level": 1.0}, "--level"), ({"level": 0.0}, "--level"),

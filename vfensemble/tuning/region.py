@@ -97,11 +97,15 @@ PRIOR_PATH = (0.3, 0.1, 0.03)
 PATH_ITERATIONS = 8
 PATH_DELTA = 50.0  # χ² above the best fit within which a path point can centre grids
 SEPARATE_LOG = 0.5 * SPAN_LOG  # a second centre closer than this adds no grid
+# 1-D grids continue from their lowest value down to symmetry (Q = 1) in steps of at most
+# this (log Q): symmetry is what a clinical reading asks about first, and a best fit that
+# drifted along a direction the edges do not constrain leaves it beyond SPAN_LOG.
+SYMMETRY_STEP_LOG = 0.1
 BIN_LOG = 0.01  # bins (log Q) of the profiles' lower envelopes
 # Starts per grid point: its nearest seeds. A constrained LM from one start stalls in the
 # first side basin on its way; the envelope keeps the lower of the runs.
-PROFILE_STARTS = 2
-SHORTFALL_GAIN = 1.5  # `shortfall`: the 95 % quantile of the lower of two exponential runs
+PROFILE_STARTS = 3
+SHORTFALL_QUANTILE = 0.95  # `shortfall`: this quantile of the lowest start's shortfall
 
 
 @dataclass(frozen=True)
@@ -246,6 +250,16 @@ def grid(q0: float, count: int, span: float = SPAN_LOG) -> np.ndarray:
     v = np.linspace(-1.0, 1.0, count)
     q = np.maximum(q0 * np.exp(span * np.sign(v) * v * v), 1.0)
     return np.unique(np.round(q, 6))
+
+
+def down_to_symmetry(g: np.ndarray, step: float = SYMMETRY_STEP_LOG) -> np.ndarray:
+    """The grid `g` (Q values ≥ 1) with values from its lowest down to 1 added, evenly in
+    log Q at most `step` apart (an empty grid stays empty: that profile is not asked)."""
+    if g.size == 0:
+        return g
+    low = float(g.min())
+    count = int(np.ceil(np.log(low) / step))
+    return merged([g, np.exp(np.linspace(0.0, np.log(low), count + 1))]) if count else g
 
 
 def crossing(q_in: float, d_in: float, q_out: float, d_out: float, threshold: float) -> float:
@@ -432,6 +446,7 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
                                        np.log(second[2] / q_best[1])) >= SEPARATE_LOG:
         g_lr = merged([g_lr, grid(second[1], n_lr, span)])
         g_ap = merged([g_ap, grid(second[2], n_ap, span)])
+    g_lr, g_ap = down_to_symmetry(g_lr), down_to_symmetry(g_ap)
     joint = [(a, b) for a in grid(q_best[0], n_joint, span)
              for b in grid(q_best[1], n_joint, span)]
     problems = ([("Q_lr", t, np.nan) for t in g_lr] + [("Q_ap", np.nan, t) for t in g_ap]
@@ -554,16 +569,23 @@ def met_constraint(chi: np.ndarray, ql: np.ndarray, qa: np.ndarray, t_lr: np.nda
 def shortfall(chi_runs: np.ndarray, reached: np.ndarray, problem: np.ndarray
               ) -> tuple[float, int]:
     """How far above the constrained optimum a grid point's profile value may lie (χ²
-    units), from its independent starts (`PROFILE_STARTS`): (SHORTFALL_GAIN × the mean
-    spread |χ²_a − χ²_b| of the starts that reached the same constraint, number of grid
-    points with two or more such starts). 0 without such pairs. With exponential
-    shortfalls of mean μ per run, the spread of two runs has mean μ and the lower run a
-    95 % quantile of 1.5 μ."""
-    spreads = [float(np.ptp(chi_runs[sel])) for g in np.unique(problem)
-               if (sel := (problem == g) & reached).sum() >= 2]
-    if not spreads:
+    units), from its independent starts (`PROFILE_STARTS`), and the number of grid points
+    with two or more starts that reached the same constraint (0.0, 0 without any). Model:
+    each start stops an exponential shortfall of mean μ above the optimum. The range of k
+    such runs has mean μ H_(k−1) (H the harmonic numbers), so each grid point gives
+    μ ≈ range / H_(k−1); the lowest of k runs is exponential of mean μ / k, whose
+    `SHORTFALL_QUANTILE` quantile is μ ln(1 / (1 − quantile)) / k (k = 2: 1.5 times the
+    mean spread of the two runs; k = 3: 0.67 times the mean range of the three)."""
+    mu, ks = [], []
+    for g in np.unique(problem):
+        sel = (problem == g) & reached
+        if (k := int(sel.sum())) >= 2:
+            mu.append(float(np.ptp(chi_runs[sel])) / float(np.sum(1.0 / np.arange(1, k))))
+            ks.append(k)
+    if not mu:
         return 0.0, 0
-    return SHORTFALL_GAIN * float(np.mean(spreads)), len(spreads)
+    return (float(np.mean(mu)) * float(-np.log1p(-SHORTFALL_QUANTILE)) / float(np.mean(ks)),
+            len(mu))
 
 
 def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
@@ -606,7 +628,9 @@ def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
                 hi = crossing(q[idx[j]], delta[idx[j]], q[idx[j + 1]], delta[idx[j + 1]],
                               th1 + short)
             ax_pieces.append({"axis": axis, "interval": [lo, hi],
-                              "open": bool(i == 0 or j == idx.size - 1),
+                              # Q below 1 does not exist: a piece from symmetry is closed.
+                              "open": bool((i == 0 and q[idx[0]] > np.exp(BIN_LOG))
+                                           or j == idx.size - 1),
                               "points": int(sel.size),
                               "delta_chi2_min": float(delta[sel].min())})
         pieces += ax_pieces

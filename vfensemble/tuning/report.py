@@ -189,7 +189,7 @@ def region_lines(rep: dict[str, Any]) -> list[str]:
                                                           if p["open"] else ""))
     if r.get("optimizer_shortfall_chi2"):
         lines.append(f"  widened for the search: a profile value counts "
-                     f"{r['optimizer_shortfall_chi2']:.1f} chi2 lower (the spread of two "
+                     f"{r['optimizer_shortfall_chi2']:.1f} chi2 lower (the spread of the "
                      f"starts on {r['optimizer_shortfall_pairs']} grid points)")
     lines.append("  class probabilities over the region: " + ", ".join(
         f"{k} {v:.3f}" for k, v in sorted(probs.items(), key=lambda kv: -np.nan_to_num(kv[1]))))
