@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from vfensemble.analysis import align
+from vfensemble.analysis import align, least_squares_delay
+from vfensemble.analysis.alignment import lag_mse
 
 FS = 2000.0
 DELAYS = [-3.7, -1.25, -0.4, 0.0, 0.33, 1.5, 2.81]
@@ -63,3 +64,29 @@ def test_own_window_keeps_each_members_alignment_of_its_own():
         assert np.array_equal(own.exp[i, :li], alone.exp)
         assert np.allclose(own.model[i, :li], alone.model, rtol=0, atol=1e-15)
         assert np.isnan(own.model[i, li:]).all() and np.isnan(own.exp[i, li:]).all()
+
+
+def test_lag_mse_is_the_mean_squared_difference_at_each_lag():
+    rng = np.random.default_rng(1)
+    exp, model = rng.normal(size=(40, 3)), rng.normal(size=(2, 60, 3))
+    direct = np.array([[np.mean((exp - model[i, t:t + 40]) ** 2) for t in range(2, 16)]
+                       for i in range(2)])
+    assert np.allclose(lag_mse(exp, model, 2, 15), direct, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="model samples"):
+        lag_mse(exp, model, 0, 30)
+
+
+@pytest.mark.parametrize("d", [0.0, 0.33, 1.5, 2.81, 7.77])
+def test_least_squares_delay_finds_a_fractional_delay_of_a_kinked_edge(d):
+    """The closure's kink (a glottal edge clipped at contact, 191.5 Hz at 2 kHz: 10.4
+    samples a cycle) sampled in four phases of a sample: the delay within 0.005 sample
+    (one phase, the camera samples alone, misses by 0.013), the whole experiment compared
+    at every lag."""
+    exp = glottal(np.arange(300))
+    reach = np.arange(300 + 13)
+    phases = [glottal(reach + j / 4 - d)[None] for j in range(4)]
+    tau = least_squares_delay(exp, phases, 0, 12)
+    assert tau.shape == (1,) and 0 <= tau[0] <= 12
+    period = FS / 191.5  # a periodic edge fits a whole period later as well
+    off = (tau[0] - d + period / 2) % period - period / 2
+    assert abs(off) < 0.005

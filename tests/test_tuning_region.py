@@ -11,7 +11,9 @@ import json
 import numpy as np
 import pytest
 
+from vfensemble.ensemble import Ensemble
 from vfensemble.errors import SpecError
+from vfensemble.tuning.objective import Objective, Tracker
 from vfensemble.tuning.region import (
     RegionSpec,
     _summarize,
@@ -21,6 +23,7 @@ from vfensemble.tuning.region import (
     profile_region,
     shortfall,
 )
+from vfensemble.tuning.scoring import SETTLED, Tolerances
 from vfensemble.tuning.twins import CALIBRATION_DIR, calibration_sets, pixel_cm
 from vfensemble.waveform import read_waveform
 
@@ -67,11 +70,31 @@ def test_calibration_twins_carry_their_generating_set_and_true_q():
     assert side["Q_lr"] > 1.15 and side["Q_ap"] > 1.5
 
 
+def test_the_likelihood_fits_the_truth_at_the_camera_noise_on_the_same_samples():
+    """The generating set's squared difference per sample, in units of the twin's noise
+    variance, is the camera's (1 px Gaussian and the pixel grid's 1/12 px²: 1.08, ± 0.03
+    for 3072 samples), with the delay of least squares found between samples from the
+    oversampled trajectory: at the camera's rate alone its interpolation added up to 0.2
+    (1.30 on this twin). Every member, at any delay, is compared on the same 512 samples of
+    the data, so that their misfits differ by the model only."""
+    wf = read_waveform(CALIBRATION_DIR / "C_healthy_2.csv")
+    truth = calibration_sets()["C_healthy_2"][0]
+    sigma = wf.meta["noise_px_rms"] * wf.meta["pixel_cm"]
+    obj = Objective(wf, SETTLED, Tolerances(), Tracker(), fit_f0=True)
+    others = [truth.replace(m=truth.m * f) for f in (1.02, 0.97)]
+    ev = obj(Ensemble.from_sets([truth] + others), "test", residuals=True)
+    per_sample = ev.misfit_cm2 / (obj.lengths.n_fft * obj.exp.shape[1]) / sigma ** 2
+    assert 1.0 < per_sample[0] < 1.15
+    assert (per_sample[1:] > per_sample[0]).all()
+    assert ev.misfit_window.tolist() == [512] * 3
+    assert np.allclose(np.sum(ev.misfit_residual ** 2, axis=1), ev.misfit_cm2)
+
+
 def test_the_region_covers_the_truth_on_two_twins(healthy, paralysis, polyp):
-    """Measured from 3 % off the truth: C_polyp_1 Q_lr 1.210-1.218 (true 1.214), Q_ap
-    1.693-1.710 (1.700); C_healthy_1 Q_lr 1.009-1.022 (1.016), Q_ap 1.024-1.162 (1.078);
-    C_paralysis_1 Q_lr 1.278-1.321 (1.320: too close to an end to assert on any machine),
-    Q_ap 1.065-1.153 (1.078)."""
+    """Measured from 3 % off the truth: C_polyp_1 Q_lr 1.210-1.245 (true 1.214), Q_ap
+    1.609-1.769 (1.700); C_healthy_1 Q_lr 1.010-1.047 (1.016), Q_ap 1.021-1.217 (1.078);
+    C_paralysis_1 Q_lr 1.303-1.322 (1.320: too close to an end to assert on any machine),
+    Q_ap 1.061-1.133 (1.078)."""
     for name, (_, r) in (("C_polyp_1", polyp), ("C_healthy_1", healthy)):
         q = json.loads((CALIBRATION_DIR / f"{name}.json").read_text())
         assert covers(r.q_lr, q["Q_lr"]) and covers(r.q_ap, q["Q_ap"]), name
@@ -88,7 +111,7 @@ def test_the_region_covers_the_truth_on_two_twins(healthy, paralysis, polyp):
 
 
 def test_a_sharp_optimum_gives_a_narrow_region(healthy, paralysis):
-    # Measured: Q_lr widths 0.013 (C_healthy_1) and 0.043 (C_paralysis_1); Q_ap 0.14 on
+    # Measured: Q_lr widths 0.037 (C_healthy_1) and 0.019 (C_paralysis_1); Q_ap 0.20 on
     # C_healthy_1: the edges pin Q_lr better than Q_ap.
     for _, reg in (healthy, paralysis):
         assert reg.q_lr[1] - reg.q_lr[0] < 0.05
@@ -97,7 +120,8 @@ def test_a_sharp_optimum_gives_a_narrow_region(healthy, paralysis):
     assert sum(healthy[1].class_probabilities.values()) == pytest.approx(1.0)
     # The point reported lies inside the region, and is its least asymmetric member.
     q = healthy[1].parsimonious_q
-    assert covers(healthy[1].q_lr, q["Q_lr"]) and q["delta_chi2"] <= healthy[1].threshold_1d
+    assert covers(healthy[1].q_lr, q["Q_lr"])
+    assert q["delta_chi2_judged"] <= healthy[1].threshold_1d
     frame = healthy[1].frame()
     assert {"Q_lr", "Q_ap", "chi2", "delta_chi2", "weight", "complete"} <= set(frame.columns)
 

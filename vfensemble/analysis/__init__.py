@@ -6,6 +6,7 @@ channels); `analyze` runs the whole feature table on one Waveform.
 
 from .alignment import Alignment as Alignment
 from .alignment import align as align
+from .alignment import least_squares_delay as least_squares_delay
 from .comparison import error_variables as error_variables
 from .cycles import CycleMetrics as CycleMetrics
 from .cycles import cycle_metrics as cycle_metrics

@@ -84,6 +84,52 @@ def find_delay(lags: np.ndarray, r: np.ndarray, peak_fraction: float = 0.2) -> n
     return inner[i] + np.clip(shift, -1.0, 1.0)
 
 
+def lag_mse(exp: np.ndarray, model: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """Mean squared difference Σ_n,c (exp[n, c] − model[n + τ, c])² / (Ne C) at every integer
+    lag τ = lo, ..., hi (..., hi − lo + 1), `exp` (Ne, C) compared whole: `model`
+    (..., Nm, C) must hold samples 0 ≤ n + τ < Nm for all of them (Nm ≥ Ne + hi, lo ≥ 0).
+    Raw signals (no means removed); one FFT cross term and cumulative sums of the squares."""
+    exp = np.asarray(exp, dtype=np.float64)
+    model = np.asarray(model, dtype=np.float64)
+    ne, nm = exp.shape[-2], model.shape[-2]
+    if lo < 0 or nm < ne + hi:
+        raise ValueError(f"lags {lo}..{hi} need model samples 0..{ne + hi - 1}, model has {nm}")
+    n_fft = next_fast_len(nm + ne)
+    cross = irfft(np.conj(rfft(exp, n_fft, axis=-2)) * rfft(model, n_fft, axis=-2), n_fft,
+                  axis=-2).sum(axis=-1)
+    lags = np.arange(lo, hi + 1)
+    cum_m = np.concatenate([np.zeros(model.shape[:-2] + (1,)),
+                            np.cumsum(np.sum(model ** 2, axis=-1), axis=-1)], axis=-1)
+    sq = float(np.sum(exp ** 2)) + cum_m[..., lags + ne] - cum_m[..., lags]
+    return (sq - 2.0 * cross[..., lags]) / (ne * exp.shape[-1])
+
+
+def least_squares_delay(exp: np.ndarray, model: np.ndarray | list[np.ndarray], lo: int,
+                        hi: int) -> np.ndarray:
+    """Delay τ ∈ [lo, hi] (samples) of the model against the whole of `exp` (Ne, C) that
+    minimizes the mean squared difference (`lag_mse`): the maximum-likelihood delay under
+    Gaussian noise on the raw edges, every member compared on the same samples of `exp`.
+    `model` (..., Nm, C) with Nm ≥ Ne + hi + 1, or P such arrays, the j-th sampled j/P of a
+    sample later (from a finer trajectory): searched in steps of 1/P, then refined by the
+    parabola through the smallest and its neighbours. Unlike the largest cross-correlation
+    (`find_delay`) it is not drawn towards the lag of the largest swing (an amplitude that
+    still changes), and it does not compare members on different windows of the data.
+    Between whole samples at the camera's rate the squared difference is rough (the
+    closure's kinks), so P > 1 finds the sub-sample optimum."""
+    phases = model if isinstance(model, list) else [model]
+    n_ph = len(phases)
+    # Interleaved: entry i P + j is lag lo + i + j / P.
+    mse = np.stack([lag_mse(exp, m, lo, hi) for m in phases], axis=-1)
+    mse = mse.reshape(mse.shape[:-2] + (-1,))
+    taus = lo + np.arange(mse.shape[-1]) / n_ph
+    i = np.clip(np.argmin(mse, axis=-1), 1, taus.size - 2)
+    a, b, c = (np.take_along_axis(mse, (i + o)[..., None], axis=-1)[..., 0] for o in (-1, 0, 1))
+    denom = a - 2.0 * b + c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shift = np.where(denom > 0, 0.5 * (a - c) / denom, 0.0)
+    return np.clip(taus[i] + np.clip(shift, -1.0, 1.0) / n_ph, lo, taus[-1])
+
+
 def _cubic_weights(u: np.ndarray) -> np.ndarray:
     """Keys cubic convolution (a = −½) weights for taps −1, 0, 1, 2 at fraction u."""
     u2, u3 = u * u, u * u * u

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..analysis import interpolated_fft
+from ..analysis import interpolated_fft, least_squares_delay
 from ..analysis.alignment import shift_signal
 from ..ensemble import Ensemble
 from ..params import ParameterSet
@@ -39,6 +39,7 @@ from .scoring import (  # noqa: F401  (the stage lengths and tolerances tuning c
     Tolerances,
     adapt,
     experiment,
+    likelihood_window,
     noise_floor,
     score,
 )
@@ -50,6 +51,10 @@ F0_OVERSAMPLE_MAX = 10
 # Oversampled output simulated per chunk by the f0 profile (MB): a region's profiles launch
 # thousands of members, whose output at k × fs would not fit in memory at once.
 STRETCH_CHUNK_MB = 500.0
+# The likelihood's delay is searched in steps of 1/LIKELIHOOD_PHASES sample (then refined
+# by a parabola): at the camera's rate the squared difference is rough between whole
+# samples (the closure's kinks), and each extra phase costs one resampling of the chunk.
+LIKELIHOOD_PHASES = 4
 
 
 class BudgetExhausted(Exception):
@@ -113,7 +118,6 @@ class Objective:
         self.lengths, self.fs, self.exp = self.xp.lengths, self.xp.fs, self.xp.exp
         self.tol, self.short, self.time_weight = tol, self.xp.short, self.xp.time_weight
         self.fit_f0 = fit_f0
-        self._f_exp: float | None = None
         self.tracker = tracker
         self.dt_ms = dt_ms
         self.skip = int(round(self.lengths.transient_ms * self.fs / 1000.0))
@@ -134,12 +138,12 @@ class Objective:
                  residuals: bool = False) -> Evaluation:
         self.tracker.budget.charge(len(ens))
         if self.fit_f0 and not self.short:
-            model, diverged, stretch = self._stretched(ens)
+            model, diverged, stretch, lik = self._stretched(ens)
         else:
             res = simulate(ens, duration_ms=self.lengths.sim_ms, dt_ms=self.dt_ms,
                            fs_hz=self.fs)
-            model, diverged, stretch = res.edges[:, self.skip:], res.diverged, None
-        ev = score(self.xp, model, diverged, keep_aligned, residuals)
+            model, diverged, stretch, lik = res.edges[:, self.skip:], res.diverged, None, None
+        ev = score(self.xp, model, diverged, keep_aligned, residuals, lik)
         values = ens.values.copy()
         if stretch is not None:
             lay = ens.layout
@@ -167,25 +171,32 @@ class Objective:
                 tr.on_improve(self.best_set, tr.last_row, stage)
         return ev
 
-    def _stretched(self, ens: Ensemble) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _stretched(self, ens: Ensemble) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                 np.ndarray]:
         """The f0 profile (module docstring): model edges (N, samples − skip, C) resampled
-        at x(r t), the divergence flags and the stretch r (N,). Simulated in chunks of at
-        most STRETCH_CHUNK_MB of oversampled output, each resampled before the next: the
-        profiles of a large region grid launch thousands of members at once."""
+        at x(r t), the divergence flags, the stretch r (N,), and the likelihood's model
+        (N, n_w, C) (`scoring.score`, `scoring.likelihood_window`): each member at its
+        least-squares delay τ, resampled at x(r (t + τ)) from the oversampled trajectory, so
+        that a fractional delay costs no interpolation error at the camera's rate.
+        Simulated in chunks of at most STRETCH_CHUNK_MB of oversampled output, each
+        resampled before the next: the profiles of a large region grid launch thousands of
+        members at once."""
         dt = self.dt_ms if self.dt_ms is not None else DEFAULT_DT_MS
         decim = int(round(1000.0 / self.fs / dt))
         k = max(q for q in range(1, F0_OVERSAMPLE_MAX + 1) if decim % q == 0)
         n_out = int(np.floor(self.lengths.sim_ms * self.fs / 1000.0 + 1e-9))
         n_w = min(self.lengths.n_fft, self.exp.shape[0])
-        if self._f_exp is None:  # the experiment's mean f0, once per objective
-            self._f_exp = float(np.nanmean(interpolated_fft(
-                self.exp[:n_w], self.fs, n_fft=self.lengths.n_fft, axis=-2).f0_hz))
-        f_exp = self._f_exp
-        n_m = len(ens)
-        model = np.full((n_m, n_out - self.skip, self.exp.shape[1]), np.nan)
+        f_exp = self.xp.f0_hz
+        n_lik, span = likelihood_window(self.xp)
+        # Camera samples after the onset the likelihood may reach (delays 0 ... span + 1).
+        n_reach = n_lik + span + 2
+        sim_ms = max(self.lengths.sim_ms, (self.skip + n_reach + 1) * 1000.0 / self.fs)
+        n_m, n_c = len(ens), self.exp.shape[1]
+        model = np.full((n_m, n_out - self.skip, n_c), np.nan)
+        lik_model = np.full((n_m, n_lik, n_c), np.nan)
         diverged = np.zeros(n_m, dtype=bool)
         stretch = np.ones(n_m)
-        for sel, res in iter_chunks(ens, duration_ms=self.lengths.sim_ms * F0_STRETCH_MAX
+        for sel, res in iter_chunks(ens, duration_ms=sim_ms * F0_STRETCH_MAX
                                     + 4000.0 / self.fs, dt_ms=self.dt_ms, fs_hz=self.fs * k,
                                     budget_mb=STRETCH_CHUNK_MB):
             fine = res.edges  # (n, M, C) at k × fs
@@ -198,11 +209,24 @@ class Objective:
             r = np.where(np.isfinite(f_mod) & (f_mod > 0),
                          f_exp / np.where(f_mod > 0, f_mod, 1.0), 1.0)
             r = np.clip(r, 1.0 / F0_STRETCH_MAX, F0_STRETCH_MAX)
-            pos = r[:, None] * (np.arange(self.skip, n_out) * k)[None, :]
-            part = shift_signal(np.where(np.isfinite(fine), fine, 0.0), pos)
-            part[~np.isfinite(fine).all(axis=(1, 2))] = np.nan
-            model[sel], diverged[sel], stretch[sel] = part, res.diverged, r
-        return model, diverged, stretch
+            safe = np.where(np.isfinite(fine), fine, 0.0)
+
+            def at(t: np.ndarray, r: np.ndarray = r, safe: np.ndarray = safe) -> np.ndarray:
+                """The stretched edges at camera samples t (..., L) after the onset."""
+                return shift_signal(safe, r[:, None] * (t + self.skip) * k)
+
+            part = at(np.arange(n_out - self.skip)[None, :])
+            # The likelihood's delay searched in steps of 1/P sample (phase j: the model
+            # j/P of a sample later), its model resampled from the fine trajectory.
+            reach = np.arange(n_reach)[None, :]
+            phases = [at(reach + j / LIKELIHOOD_PHASES) for j in range(LIKELIHOOD_PHASES)]
+            tau = least_squares_delay(self.exp[:n_lik], phases, 0, span + 1)
+            lik = at(np.arange(n_lik)[None, :] + tau[:, None])
+            bad = ~np.isfinite(fine).all(axis=(1, 2))
+            part[bad], lik[bad] = np.nan, np.nan
+            model[sel], lik_model[sel] = part, lik
+            diverged[sel], stretch[sel] = res.diverged, r
+        return model, diverged, stretch, lik_model
 
     def noise_floor(self, noise_cm: float) -> float:
         """`scoring.noise_floor` of this objective's experiment."""

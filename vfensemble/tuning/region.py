@@ -374,7 +374,7 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
     ev0 = obj(spaces[0].ensemble(np.full((1, d), 0.5)), "region: best fit", residuals=True)
     n_t = obj.lengths.n_fft
     c = obj.exp.shape[1]
-    win = int(ev0.window[0])
+    win = int(ev0.misfit_window[0])
     scale = win / n_t  # misfit_cm2 counts n_t samples per channel; the data hold `win`
     rss0 = float(ev0.misfit_cm2[0]) * scale
     from_data = noise_cm is None

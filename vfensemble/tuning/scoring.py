@@ -27,8 +27,11 @@ w = 1 by default (`Experiment.time_weight`, `tune --time-weight`). Only e_time i
 likelihood of the data under Gaussian camera noise: h̃ (peak-to-peak of noisy edges) and the
 amplitude spectra carry a noise bias that a model can trade against its shape (README,
 tuning; `data/synthetic/lookalikes/`). The likelihood itself is `Evaluation.misfit_cm2`
-(the squared aligned difference summed over the window, scaled to `n_fft` samples per
-channel), which the region (`region.py`) uses.
+(the squared difference summed over the window, scaled to `n_fft` samples per channel),
+which the region (`region.py`) uses: aligned at its own delay, the one of least squared
+difference (the maximum-likelihood delay), not J's largest cross-correlation, which a
+waveform whose amplitude still changes (an onset in the window) draws towards the lag of
+the largest swing.
 
 Members that do not sustain vibration (diverged, decaying, or with no first harmonic) get
 J = 1e4 (2 − min(p/p_exp, 1)), p the model's peak-to-peak: worse than any vibrating member,
@@ -41,7 +44,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..analysis import align, amplitude_spectrum, interpolated_fft, short_clip_f0
+from ..analysis import (
+    align,
+    amplitude_spectrum,
+    interpolated_fft,
+    least_squares_delay,
+    short_clip_f0,
+)
+from ..analysis.alignment import shift_signal
 from ..analysis.comparison import peak_to_peak_h
 from ..analysis.regimes import sustained
 from ..errors import SpecError
@@ -155,11 +165,13 @@ class Evaluation:
     # (N, R) when requested: the vector whose squared norm is J (`Objective.compare`);
     # NaN rows for members that do not vibrate.
     residual: np.ndarray | None = None
-    # (N,) the likelihood's misfit: Σ (x_e − x_m)² over the member's aligned window (cm²),
-    # scaled to n_fft samples per channel (NaN for members that do not vibrate); with
+    # (N,) the likelihood's misfit: Σ (x_e − x_m)² over the member's window aligned at the
+    # maximum-likelihood delay (`analysis.least_squares_delay`; `misfit_window` samples),
+    # cm², scaled to n_fft samples per channel (NaN for members that do not vibrate); with
     # `residuals`, `misfit_residual` (N, n_fft C) is the vector whose squared norm it is.
     misfit_cm2: np.ndarray | None = None
     misfit_residual: np.ndarray | None = None
+    misfit_window: np.ndarray | None = None
     # (N, P) parameter vectors of the members as compared: the ensemble's, masses × 1/r²
     # under the f0 profile (`Objective(fit_f0=True)`), r the time stretch (N,).
     values: np.ndarray | None = None
@@ -215,6 +227,7 @@ class Experiment:
     tol: Tolerances
     time_weight: float
     short: bool
+    f0_hz: float  # the experiment's mean f0 (NaN when it has none)
 
     @property
     def exp_ptp(self) -> float:
@@ -230,7 +243,15 @@ def experiment(target: Waveform, lengths: Lengths, tol: Tolerances,
     fs = float(target.fs_hz)
     n_exp = int(round(lg.exp_ms * fs / 1000.0))
     exp = np.asarray(target.data, dtype=np.float64)[:n_exp]
-    return Experiment(exp, fs, lg, tol, float(time_weight), _cycles_in(exp, fs) < 3.0)
+    f_short = _short_f0(exp, fs)
+    # Fewer than three cycles of the fundamental: a short clip.
+    short = not (np.isfinite(f_short) and f_short * exp.shape[0] / fs >= 3.0)
+    if short:
+        f0 = f_short
+    else:
+        n_w = min(lg.n_fft, exp.shape[0])
+        f0 = float(np.nanmean(interpolated_fft(exp[:n_w], fs, n_fft=lg.n_fft, axis=-2).f0_hz))
+    return Experiment(exp, fs, lg, tol, float(time_weight), short, f0)
 
 
 def noise_floor(xp: Experiment, noise_cm: float, realizations: int = 16,
@@ -245,15 +266,35 @@ def noise_floor(xp: Experiment, noise_cm: float, realizations: int = 16,
     return float(np.median(score(xp, noisy, np.zeros(realizations, dtype=bool)).objective))
 
 
+def likelihood_window(xp: Experiment) -> tuple[int, int]:
+    """(n_w, span): the likelihood compares the experiment's first n_w = min(n_fft, Ne)
+    samples, the same for every member, with the model at a delay in a range of span + 1
+    samples: a period of the experiment and two samples (a settled model reaches every phase
+    in it), or n_w / 4 when the experiment has no f0."""
+    n_w = min(xp.lengths.n_fft, xp.exp.shape[0])
+    period = xp.fs / xp.f0_hz if np.isfinite(xp.f0_hz) and xp.f0_hz > 0 else np.nan
+    span = int(np.ceil(period)) + 2 if np.isfinite(period) else max(2, n_w // 4)
+    return n_w, span
+
+
 def score(xp: Experiment, model: np.ndarray, diverged: np.ndarray, keep_aligned: bool = False,
-            residuals: bool = False) -> Evaluation:
+          residuals: bool = False, likelihood_model: np.ndarray | None = None
+          ) -> Evaluation:
     """Error variables of `model` (N, samples, C) against the experiment.
+
+    The likelihood's misfit compares the experiment's first n_w samples
+    (`likelihood_window`) with the model at its maximum-likelihood delay
+    (`analysis.least_squares_delay`): `likelihood_model` (N, n_w, C), the model so aligned,
+    where the caller has it (`Objective`'s f0 profile resamples it from a finer
+    trajectory), else the cubic interpolation of `model` at the delay found in it; then
+    the window is shortened where `model` is too short to reach every delay in the range
+    (n_w ≤ samples − span − 4, the same for every member of an experiment).
 
     With `residuals`, also the vector r (N, R) with J = |r|² for every vibrating member
     (the least-squares form of J that `local.polish` linearizes):
     [f̃/ε_f, h̃_c/(ε_h √C), Ã_c/(ε_A √C), (x_e − x_m)(n, c)/(ε_A √(L C)) over the
     member's own window (zero past it), (|X_e| − |X_m|)(f, c)/(ε_A √C)], and the
-    likelihood's `misfit_residual` (x_e − x_m)(n, c) √(n_fft / L) (cm, zero past the
+    likelihood's `misfit_residual` (x_e − x_m)(n, c) √(n_fft / n_w) (cm, zero past the
     window), whose squared norm is `misfit_cm2`."""
     n_mem, _, c = model.shape
     nseg = c // 2
@@ -277,36 +318,48 @@ def score(xp: Experiment, model: np.ndarray, diverged: np.ndarray, keep_aligned:
     n_res = 1 + 2 * c + xp.lengths.n_fft * c + (xp.lengths.n_fft // 2 + 1) * c
     n_t = xp.lengths.n_fft
     out.misfit_cm2 = np.full(n_mem, np.nan)
+    out.misfit_window = np.zeros(n_mem, dtype=np.int64)
     if residuals:
         out.residual = np.full((n_mem, n_res), np.nan)
         out.misfit_residual = np.full((n_mem, n_t * c), np.nan)
     if idx.size == 0:
         return out
-    max_lag = max(2, min(xp.exp.shape[0], model.shape[1]) // (2 if xp.short else 4))
+    lag = max(2, min(xp.exp.shape[0], model.shape[1]) // (2 if xp.short else 4))
     # Each member keeps its own aligned window (own_window), cut to the stage's FFT
     # length: a member's numbers never depend on the batch it was simulated in, so the
     # search and the final report agree (issue 5 problem 1).
-    al = align(xp.exp, safe[idx], xp.fs, max_lag=max_lag, own_window=True,
+    al = align(xp.exp, safe[idx], xp.fs, max_lag=lag, own_window=True,
                peak_fraction=PEAK_FRACTION)
     win = np.minimum(al.length, xp.lengths.n_fft)
     feats: dict[str, np.ndarray] = {}
     res_vec = np.full((idx.size, n_res), np.nan) if residuals else None
-    mis_vec = np.zeros((idx.size, n_t, c)) if residuals else None
-    misfit = np.full(idx.size, np.nan)
     for w_len in np.unique(win):
         g = np.flatnonzero(win == w_len)
         part = _features(xp, al.exp[g, :w_len], al.model[g, :w_len], nseg)
-        diff = al.exp[g, :w_len] - al.model[g, :w_len]
-        # Scaled to n_fft samples per channel, so members with shorter windows compare.
-        misfit[g] = np.sum(diff ** 2, axis=(1, 2)) * n_t / w_len
         if res_vec is not None:
-            res_vec[g] = _residual(xp, part, diff)
-            mis_vec[g, :w_len] = diff * np.sqrt(n_t / w_len)
+            res_vec[g] = _residual(xp, part, al.exp[g, :w_len] - al.model[g, :w_len])
         part.pop("spec_diff")
         for k, v in part.items():
             if k not in feats:
                 feats[k] = np.full((idx.size,) + v.shape[1:], np.nan)
             feats[k][g] = v
+    # The likelihood at its own, maximum-likelihood delay (J keeps the thesis' alignment),
+    # on the same samples of the data for every member.
+    if likelihood_model is None:
+        n_w, span = likelihood_window(xp)
+        n_w = max(1, min(n_w, safe.shape[1] - span - 4))
+        # Delays 1 ... span + 1: the cubic needs a model sample before the first position.
+        tau = least_squares_delay(xp.exp[:n_w], safe[idx], 1, span + 1)
+        lik = shift_signal(safe[idx], np.arange(n_w)[None, :] + tau[:, None])
+    else:
+        lik = np.where(np.isfinite(likelihood_model[idx]), likelihood_model[idx], 0.0)
+        n_w = lik.shape[1]
+    diff = xp.exp[None, :n_w] - lik
+    # Scaled to n_fft samples per channel, so that experiments of other lengths compare.
+    misfit = np.sum(diff ** 2, axis=(1, 2)) * n_t / n_w
+    if residuals:
+        mis_vec = np.zeros((idx.size, n_t, c))
+        mis_vec[:, :n_w] = diff * np.sqrt(n_t / n_w)
     f_t, h_t, a_t = feats["f_tilde_hz"], feats["h_tilde_cm"], feats["a_tilde_cm"]
     tol = xp.tol
     j = ((f_t / tol.f_hz) ** 2 + np.nanmean((h_t / tol.h_cm) ** 2, axis=1)
@@ -325,6 +378,7 @@ def score(xp: Experiment, model: np.ndarray, diverged: np.ndarray, keep_aligned:
         out.misfit_residual[sel] = mis_vec[good].reshape(good.sum(), -1)
     out.delay_ms[idx] = al.delay_ms
     out.window[idx] = win
+    out.misfit_window[sel] = n_w
     if keep_aligned:
         n_w = int(win.max())
         out.aligned_model = np.full((n_mem, n_w, c), np.nan)
@@ -401,12 +455,12 @@ def _max_abs(x: np.ndarray) -> float:
     return float(x.max()) if x.size else float("nan")
 
 
-def _cycles_in(x: np.ndarray, fs_hz: float) -> float:
-    """Cycles of the fundamental in the experiment (short-clip fit of its largest channel)."""
+def _short_f0(x: np.ndarray, fs_hz: float) -> float:
+    """The experiment's f0 (Hz) by the short-clip fit of its largest channel (NaN: none)."""
     ch = int(np.argmax(np.ptp(x, axis=0)))
     seg = x[: min(x.shape[0], 512), ch]
     f, _ = short_clip_f0(seg, fs_hz, fmin_hz=50.0, fmax_hz=min(1000.0, 0.45 * fs_hz))
-    return float(f) * x.shape[0] / fs_hz if np.isfinite(f) else 0.0
+    return float(f)
 
 
 def sinusoid_fit(x: np.ndarray, f_hz: np.ndarray, fs_hz: float
