@@ -1,7 +1,8 @@
 """Benchmark of the glottis segmenters on the BAGLS development split (issue 12 section 1).
 
     python benchmarks/segmentation.py --data /path/to/bagls_dev \
-        [--segmenters classical,network] [--json benchmarks/results/segmentation.json]
+        [--segmenters classical,network] [--json benchmarks/results/segmentation.json] \
+        [--estimate earlier_segmentation.json]
 
 Scores per the split's README: Dice per frame with a non-empty expert mask, averaged over the
 frames of a part; closed frames (empty expert mask) as the fraction predicted empty. Reported
@@ -9,6 +10,14 @@ for the fitting part and for the held-out part (`vfensemble.hsv.devset.HOLDOUT_I
 camera and per recording, with the frames per second of each segmenter on this machine
 (OpenCV limited to 2 threads; timings on a shared machine are noisy: compare the segmenters
 of one run only).
+
+When the shipped network was trained on every development recording
+(`vfensemble.hsv.network.MODEL_TRAINED_ON_HOLDOUT`), no part is a held-out score for it: its
+entry says so (`trained_on`), and the held-out score of the recipe is that of the model
+trained without the held-out part, kept in the JSON under `generalization_estimate`. That
+entry is copied from `--estimate` (a JSON this script wrote for that model), else carried
+over from the `--json` file being replaced: it cannot be measured again from the shipped
+weights.
 
 The classical segmenter works on a clip (its darkening map needs the frames of one
 recording); the 50 frames of a development recording are samples, not consecutive frames,
@@ -27,7 +36,7 @@ import cv2
 import numpy as np
 
 from vfensemble.hsv.devset import HOLDOUT_IDS, dice_scores, read_recording_folder, recording_folders
-from vfensemble.hsv.network import segment_glottis_network
+from vfensemble.hsv.network import MODEL_TRAINED_ON_HOLDOUT, segment_glottis_network
 from vfensemble.hsv.segment import segment_glottis
 
 SEGMENTERS = {"classical": segment_glottis, "network": segment_glottis_network}
@@ -53,8 +62,8 @@ def score(name: str, recordings: list) -> dict:
         rows.append((rec, dice, closed))
     out = {"frames_per_s": round(frames / seconds, 2), "parts": {}, "cameras": {},
            "recordings": {}}
-    for part, held in (("fit", False), ("held_out", True)):
-        sel = [r for r in rows if (r[0].video_id in HOLDOUT_IDS) == held]
+    for part, held in (("fit", False), ("held_out", True), ("all", None)):
+        sel = [r for r in rows if held is None or (r[0].video_id in HOLDOUT_IDS) == held]
         s = summary([r[1] for r in sel], [r[2] for r in sel])
         per_rec = [float(r[1].mean()) for r in sel]
         s["worst_recording_dice"] = round(min(per_rec), 4)
@@ -70,7 +79,32 @@ def score(name: str, recordings: list) -> dict:
             "part": "held_out" if rec.video_id in HOLDOUT_IDS else "fit", "camera": rec.camera,
             "size_hw": list(rec.frames.shape[1:]), "mean_dice_open": round(float(dice.mean()), 4),
             "closed_frames": int(closed.size), "closed_predicted_empty": int(closed.sum())}
+    if name == "network":
+        out["trained_on"] = (
+            "all development recordings, HOLDOUT_IDS included: not a held-out score (see "
+            "generalization_estimate)" if MODEL_TRAINED_ON_HOLDOUT
+            else "the fit part only: held_out is a held-out score")
     return out
+
+
+def estimate(path: Path) -> dict:
+    """The `generalization_estimate` entry from a JSON of this script: copied when it has one,
+    else made from its network entry (which must be of a model trained on the fit part)."""
+    old = json.loads(path.read_text())
+    if "generalization_estimate" in old:
+        return old["generalization_estimate"]
+    net = old["segmenters"]["network"]
+    if net.get("trained_on", "the fit part").startswith("all"):
+        raise SystemExit(f"{path}: segmenters.network was trained on every recording: it "
+                         "holds no held-out score to keep")
+    return {"model": "the network trained on the 27 fit recordings only (HOLDOUT_IDS kept "
+                     "out of training and every choice), before the shipped model was "
+                     "fine-tuned on all 37 (vfensemble/hsv/models/README.md, runs 1-6)",
+            "parts": {k: v for k, v in net["parts"].items() if k in ("fit", "held_out")},
+            "recordings": {k: {"part": v["part"], "mean_dice_open": v["mean_dice_open"],
+                               "closed_frames": v["closed_frames"],
+                               "closed_predicted_empty": v["closed_predicted_empty"]}
+                           for k, v in net["recordings"].items()}}
 
 
 def main() -> None:
@@ -78,8 +112,18 @@ def main() -> None:
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--segmenters", default="classical,network")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--estimate", type=Path, default=None,
+                    help="a JSON of this script for the network trained without the held-out "
+                         "part: its held-out score is kept as generalization_estimate")
     args = ap.parse_args()
     cv2.setNumThreads(2)
+    kept = None
+    if MODEL_TRAINED_ON_HOLDOUT and "network" in args.segmenters.split(","):
+        source = args.estimate if args.estimate is not None else args.json
+        if source is None or not source.exists():
+            raise SystemExit("the shipped network was trained on every recording: give "
+                             "--estimate (or a --json file that holds generalization_estimate)")
+        kept = estimate(source)  # read before the --json file is replaced
     recordings = [read_recording_folder(f) for f in recording_folders(args.data)]
     result = {"data": str(args.data), "holdout_ids": list(HOLDOUT_IDS),
               "scoring": "Dice per open frame, averaged over frames; closed frames: fraction "
@@ -88,10 +132,14 @@ def main() -> None:
         r = score(name, recordings)
         result["segmenters"][name] = r
         for part, s in r["parts"].items():
-            print(f"{name:9s} {part:8s} Dice {s['mean_dice_open']:.3f} (worst recording "
+            seen = name == "network" and MODEL_TRAINED_ON_HOLDOUT and part != "fit"
+            label = f"{part} (trained on)" if seen else part
+            print(f"{name:9s} {label:8s} Dice {s['mean_dice_open']:.3f} (worst recording "
                   f"{s['worst_recording_dice']:.3f}), closed empty "
                   f"{s['closed_predicted_empty']:.3f}, {r['frames_per_s']:.1f} frames/s",
                   flush=True)
+    if kept is not None:
+        result["generalization_estimate"] = kept
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.json.with_suffix(".tmp")

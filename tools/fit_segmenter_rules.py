@@ -1,8 +1,10 @@
 """Choose the network segmenter's inference rules on the fitting part of the BAGLS
-development split (issue 12 section 1), never on `vfensemble.hsv.devset.HOLDOUT_IDS`.
+development split (issue 12 section 1), never on `vfensemble.hsv.devset.HOLDOUT_IDS`, unless
+`--include-holdout` is given (for a network trained on all recordings: the final fit, which
+has no held-out score of its own).
 
     python tools/fit_segmenter_rules.py --data /path/to/bagls_dev [--model net.onnx] \
-        [--json benchmarks/results/segmenter_rules.json]
+        [--json benchmarks/results/segmenter_rules.json] [--include-holdout]
 
 Five rules of `vfensemble.hsv.network` are searched on a grid: the locating pass's
 `DETECT_LOGIT`, the segmenting pass's `MASK_LOGIT` and `MIN_REGION_FRACTION`, and the
@@ -11,11 +13,11 @@ closed-frame rule's
 (non-empty expert mask), less the shortfall of the fraction of closed frames predicted empty
 below `CLOSED_TARGET` (the issue asks for both; the target keeps a margin over its 0.8 for
 recordings not tuned on). Leave-one-recording-out cross-validation says what the choice
-is worth on recordings it was not made on: for each fitting recording, the grid point best on
-the other 26 segments it, and the pooled frames are scored. Prints the best grid point on all
-fitting recordings (the values to ship) with its scores, those of the rules before, and the
-cross-validated ones. Grid points that segment anything on flat noise frames (no glottis)
-are not eligible.
+is worth on recordings it was not made on: for each fitting recording, the grid point best
+on the other recordings segments it, and the pooled frames are scored. Prints the best grid
+point on all fitting recordings (the values to ship) with its scores, those of the rules
+before, and the cross-validated ones. Grid points that segment anything on flat noise
+frames (no glottis) are not eligible.
 """
 
 from __future__ import annotations
@@ -79,9 +81,12 @@ def main() -> None:
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--model", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--include-holdout", action="store_true",
+                    help="fit on all recordings, the held-out ones too (for a network trained "
+                         "on all of them)")
     args = ap.parse_args()
     recordings = [read_recording_folder(f) for f in recording_folders(args.data)
-                  if int(f.name.rsplit("_", 1)[-1]) not in HOLDOUT_IDS]
+                  if args.include_holdout or int(f.name.rsplit("_", 1)[-1]) not in HOLDOUT_IDS]
     net = network.load_network(args.model)
     # Frames without any glottis-like structure (flat tissue with noise) must stay empty: a
     # grid point that segments one is not eligible.
@@ -124,6 +129,8 @@ def main() -> None:
               network.MIN_OPEN_FRACTION, network.MIN_PEAK_LOGIT)
     result = {
         "model": str(args.model or network.default_model().name),
+        "recordings": len(recordings),
+        "held_out_included": args.include_holdout,
         "grid": dict(zip(names, (DETECT, MASK, MIN_REGION, MIN_OPEN, MIN_PEAK), strict=True)),
         "score": f"mean Dice over open fitting frames less the shortfall of closed fitting "
                  f"frames predicted empty below {CLOSED_TARGET}",

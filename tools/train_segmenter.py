@@ -6,7 +6,9 @@ section 1). Needs the training extra: `pip install -e ".[train]"` (PyTorch, CPU 
 
 Reproducible: seeded (numpy, torch), a fixed number of steps, 1 thread. Trains on the
 recordings of the development split that are not in `vfensemble.hsv.devset.HOLDOUT_IDS`;
-the held-out ones are never read here. One network serves both passes of `vfensemble.hsv.
+the held-out ones are never read here, unless `--include-holdout` is given: then all 37 are
+trained on (the final fit after the recipe was chosen and its held-out score taken: a model
+so trained has no held-out score of its own). One network serves both passes of `vfensemble.hsv.
 network` (locate on the whole frame, segment a crop around the candidate), so a training
 sample is either a whole frame (`--whole` of them) or a crop around the expert glottis
 (jittered in centre and size like the locating pass's boxes, some at the recording's glottis
@@ -136,12 +138,12 @@ def box_of(mask: np.ndarray) -> tuple[float, float, float, float] | None:
     return float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)
 
 
-def load_split(root: Path) -> list[Frame]:
-    """The frames of the fitting part at native size; colour recordings keep their colour
-    (turned grey with random weights when sampled)."""
+def load_split(root: Path, include_holdout: bool = False) -> list[Frame]:
+    """The frames of the fitting part (of every recording when `include_holdout`) at native
+    size; colour recordings keep their colour (turned grey with random weights when sampled)."""
     out = []
     for folder in recording_folders(root):
-        if int(folder.name.rsplit("_", 1)[-1]) in HOLDOUT_IDS:
+        if not include_holdout and int(folder.name.rsplit("_", 1)[-1]) in HOLDOUT_IDS:
             continue
         rec = read_recording_folder(folder)
         place = box_of(rec.masks.any(axis=0))
@@ -262,6 +264,9 @@ def main() -> None:
                          "native px (nearly closed: where the per-frame Dice is lost); others 1")
     ap.add_argument("--init", type=Path, default=None,
                     help="start from these weights (.pt written by an earlier run, or its .onnx)")
+    ap.add_argument("--include-holdout", action="store_true",
+                    help="train on all recordings, the held-out ones too (the final fit: the "
+                         "held-out score then belongs to the model trained without them)")
     # One thread: on 2 shared cores, two OpenMP threads wait on each other (measured 6x slower)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
@@ -269,8 +274,10 @@ def main() -> None:
     cv2.setNumThreads(1)  # the augmentation is light; the cores belong to PyTorch
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    frames = load_split(args.data)
-    print(f"{len(frames)} frames to fit, {sum(f.box is None for f in frames)} closed", flush=True)
+    frames = load_split(args.data, args.include_holdout)
+    part = "all recordings" if args.include_holdout else "held-out recordings left out"
+    print(f"{len(frames)} frames to fit ({part}), {sum(f.box is None for f in frames)} closed",
+          flush=True)
     small = np.array([0 < f.mask.sum() < SMALL_PX for f in frames])
     weights = np.where(small, args.small_weight, 1.0)
     weights /= weights.sum()

@@ -36,6 +36,9 @@ from ..errors import VideoError
 
 INPUT_HW = (128, 128)  # network input (rows, cols)
 MODEL_FILE = "glottis_unet.onnx"
+# Whether the shipped weights were trained on the held-out recordings too (`devset.HOLDOUT_IDS`;
+# models/README.md): then no score of theirs on the development split is a held-out score.
+MODEL_TRAINED_ON_HOLDOUT = False
 DETECT_LOGIT = 3.0  # locating pass: a glottis candidate is a region of logits above this
 MASK_LOGIT = 0.0  # segmenting pass: glottis where the logit exceeds this
 CROP_GAIN = 1.7  # crop side per px of the candidate box's longer side
