@@ -238,3 +238,22 @@ def test_the_path_to_symmetry_starts_from_a_symmetric_set_of_the_same_scale():
     qv = np.array([1.0, 1.001, 1.2, 1.1, 1.102])
     d = np.array([5.0, 1.0, 0.0, 9.0, 2.0])
     assert list(lower_envelope(qv, d)) == [1, 4, 2]
+
+
+def test_the_path_priors_on_one_factor_leave_the_other_free():
+    """`along="ap"` penalizes the segments' spread within each fold, not a whole fold's
+    detuning (a paralysis); `along="lr"` the reverse; "both" either."""
+    from vfensemble.tuning.region import asymmetry_prior, symmetrized
+    from vfensemble.tuning.space import point_of, space
+
+    base = symmetrized(calibration_sets()["C_healthy_1"][0])
+    sp = space(base, MK)
+    detuned = base.replace(m=base.m * np.array([1.0, 1.4])[:, None, None])  # a whole fold
+    graded = base.replace(m=base.m * np.array([1.3, 1.0, 0.8])[None, None, :])  # A/P
+    x = np.vstack([point_of(sp, detuned), point_of(sp, graded)])
+    norms = {a: np.abs(asymmetry_prior(sp, 0.1, a)(x)).max(axis=1) for a in ("both", "ap", "lr")}
+    assert norms["ap"][0] < 1e-9 and norms["ap"][1] > 1.0
+    assert norms["lr"][1] < 1e-9 and norms["lr"][0] > 1.0
+    assert (norms["both"] > 1.0).all()
+    with pytest.raises(ValueError, match="along"):
+        asymmetry_prior(sp, 0.1, "dv")

@@ -26,7 +26,10 @@ look-alikes of other basins, and the path's optima below), and keeps the lower r
 
 Before the profiles, a path from the best fit towards symmetry (step 2b): LM on χ² plus
 a Gaussian prior on the log-asymmetry of m and k of decreasing σ (`PRIOR_PATH`), from the
-best fit and from the best fit made symmetric. Every stage's optimum is a seed, and the
+best fit and from the best fit made symmetric, and from the best fit under a prior on its
+anterior/posterior or its left/right asymmetry alone (`asymmetry_prior`'s `along`), so that
+one factor's profile has seeds where the other stays where the data put it. Every stage's
+optimum is a seed, and the
 least asymmetric one within `PATH_DELTA` of the best fit centres a second set of 1-D
 grids: a direction the edges do not constrain costs nothing on the way back, so the
 region is searched between where the search drifted and symmetry.
@@ -214,19 +217,29 @@ def symmetrized(ps: ParameterSet) -> ParameterSet:
     return ps.replace(name=f"{ps.name or 'set'} (symmetrized)", **out)
 
 
-def asymmetry_prior(sp: Space, log_sd: float) -> Callable[[np.ndarray], np.ndarray]:
+def asymmetry_prior(sp: Space, log_sd: float, along: str = "both"
+                    ) -> Callable[[np.ndarray], np.ndarray]:
     """Residuals (M, R) of a Gaussian prior of σ `log_sd` on the log-asymmetry of m and k
     for points (M, D) of `sp` (whose base is symmetric, `symmetrized`): each fold/segment
-    coordinate's log-factor minus the mean over its field's coordinates, over σ."""
+    coordinate's log-factor minus the mean over its field's coordinates (`along` "both"),
+    over those of its fold ("ap": anterior/posterior asymmetry only, the folds may differ)
+    or over those of its segment ("lr": left/right only), over σ. R is the same for all."""
+    if along not in ("both", "ap", "lr"):
+        raise ValueError(f"asymmetry_prior: along must be both, ap or lr, got {along!r}")
     groups = [np.array([j for j, f in enumerate(sp.fields) if f == name and sp.kinds[j] == "log"])
               for name in ("m", "k")]
     groups = [g for g in groups if g.size > 1]
+    # Per group, which coordinates share the mean each coordinate is compared with.
+    key = {"both": lambda idx: 0, "ap": lambda idx: idx[0], "lr": lambda idx: idx[-1]}[along]
+    same = [np.array([[key(sp.index[a]) == key(sp.index[b]) for b in g] for a in g], float)
+            for g in groups]
+    means = [m / m.sum(axis=1, keepdims=True) for m in same]
 
     def residuals(x: np.ndarray) -> np.ndarray:
         cols = []
-        for g in groups:
+        for g, avg in zip(groups, means, strict=True):
             v = sp.lo[g] + (sp.hi[g] - sp.lo[g]) * x[:, g]
-            cols.append((v - v.mean(axis=1, keepdims=True)) / log_sd)
+            cols.append((v - v @ avg.T) / log_sd)
         return np.concatenate(cols, axis=1) if cols else np.zeros((x.shape[0], 0))
     return residuals
 
@@ -318,8 +331,13 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
             cache[(int(owner[m]), points[m].tobytes())] = (float(chi[m]), float(ql[m]),
                                                            float(qa[m]), ev.values[m])
         full = [r, pen_lr[:, None], pen_ap[:, None]]
-        if cur.get("prior") is not None:
-            full.append(cur["prior"](points))
+        if cur.get("prior") is not None:  # one prior per problem
+            pri = np.zeros((points.shape[0], cur["prior"][0](points[:1]).shape[1]))
+            for k, fn in enumerate(cur["prior"]):
+                sel = owner == k
+                if sel.any():
+                    pri[sel] = fn(points[sel])
+            full.append(pri)
         full = np.concatenate(full, axis=1)
         return full, np.sum(full ** 2, axis=1)
 
@@ -400,8 +418,11 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
 
     # 2b. The least asymmetric fits (a path from the best fit towards symmetry): LM on χ²
     # plus a Gaussian prior on the asymmetry of m and k (`asymmetry_prior`) of decreasing
-    # σ (PRIOR_PATH), each stage from the last one's optimum, from two starts: the best fit
-    # and the best fit made symmetric (`symmetrized`). Every stage's optimum is a further
+    # σ (PRIOR_PATH), each stage from the last one's optimum, from four starts: the best fit
+    # and the best fit made symmetric (`symmetrized`) under a prior on all of it, and the
+    # best fit under a prior on its anterior/posterior asymmetry only and on its left/right
+    # asymmetry only (the profile of one factor needs seeds where the other stays where the
+    # data put it: a paralysis near Q_ap 1 but far from Q_lr 1). Every stage's optimum is a further
     # seed; the least asymmetric one within PATH_DELTA of the best fit is the second centre
     # of the grids, so that the region is searched between where the search drifted and
     # symmetry, not only around the former: a direction the edges do not constrain costs
@@ -409,18 +430,21 @@ def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Leng
     q_best = np.array([v[0] for v in q_of(seeds[0].to_vector()[None], n, body, aero)])
     second = None
     sym_space = space(symmetrized(seeds[0]), dims)
-    x = np.vstack([point_of(sym_space, seeds[0]), np.full(d, 0.5)])
+    along = ("both", "both", "ap", "lr")
+    x0 = point_of(sym_space, seeds[0])
+    x = np.vstack([x0, np.full(d, 0.5), x0, x0])
     path: list[tuple[float, float, float, np.ndarray]] = []
     for sd in PRIOR_PATH:
         cache.clear()
-        cur.update(spaces=[sym_space, sym_space], w=w, t_lr=np.full(2, np.nan),
-                   t_ap=np.full(2, np.nan), prior=asymmetry_prior(sym_space, sd))
+        cur.update(spaces=[sym_space] * len(along), w=w, t_lr=np.full(len(along), np.nan),
+                   t_ap=np.full(len(along), np.nan),
+                   prior=[asymmetry_prior(sym_space, sd, a) for a in along])
         res = lm.run(x, budget - (tracker.members - m0), label=f"least asymmetric "
                      f"(prior log sd {sd:g})", max_iterations=PATH_ITERATIONS)
         cur["prior"] = None
         x = res.x
         chi_y, ql_y, qa_y, vals_y = lookup(x)
-        path += [(chi_y[i], ql_y[i], qa_y[i], vals_y[i]) for i in range(2)
+        path += [(chi_y[i], ql_y[i], qa_y[i], vals_y[i]) for i in range(len(along))
                  if np.isfinite(chi_y[i])]
         if res.reason == "member budget reached":
             break
