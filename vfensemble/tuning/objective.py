@@ -185,15 +185,15 @@ class Objective:
         decim = int(round(1000.0 / self.fs / dt))
         k = max(q for q in range(1, F0_OVERSAMPLE_MAX + 1) if decim % q == 0)
         n_out = int(np.floor(self.lengths.sim_ms * self.fs / 1000.0 + 1e-9))
-        n_w = min(self.lengths.n_fft, self.exp.shape[0])
         f_exp = self.xp.f0_hz
-        n_lik, span = likelihood_window(self.xp)
+        # The window of the f0 measurement is the likelihood's: the first n_w samples.
+        n_w, span = likelihood_window(self.xp)
         # Camera samples after the onset the likelihood may reach (delays 0 ... span + 1).
-        n_reach = n_lik + span + 2
+        n_reach = n_w + span + 2
         sim_ms = max(self.lengths.sim_ms, (self.skip + n_reach + 1) * 1000.0 / self.fs)
         n_m, n_c = len(ens), self.exp.shape[1]
         model = np.full((n_m, n_out - self.skip, n_c), np.nan)
-        lik_model = np.full((n_m, n_lik, n_c), np.nan)
+        lik_model = np.full((n_m, n_w, n_c), np.nan)
         diverged = np.zeros(n_m, dtype=bool)
         stretch = np.ones(n_m)
         for sel, res in iter_chunks(ens, duration_ms=sim_ms * F0_STRETCH_MAX
@@ -220,8 +220,8 @@ class Objective:
             # j/P of a sample later), its model resampled from the fine trajectory.
             reach = np.arange(n_reach)[None, :]
             phases = [at(reach + j / LIKELIHOOD_PHASES) for j in range(LIKELIHOOD_PHASES)]
-            tau = least_squares_delay(self.exp[:n_lik], phases, 0, span + 1)
-            lik = at(np.arange(n_lik)[None, :] + tau[:, None])
+            tau = least_squares_delay(self.exp[:n_w], phases, 0, span + 1)
+            lik = at(np.arange(n_w)[None, :] + tau[:, None])
             bad = ~np.isfinite(fine).all(axis=(1, 2))
             part[bad], lik[bad] = np.nan, np.nan
             model[sel], lik_model[sel] = part, lik

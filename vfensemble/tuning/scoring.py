@@ -324,11 +324,11 @@ def score(xp: Experiment, model: np.ndarray, diverged: np.ndarray, keep_aligned:
         out.misfit_residual = np.full((n_mem, n_t * c), np.nan)
     if idx.size == 0:
         return out
-    lag = max(2, min(xp.exp.shape[0], model.shape[1]) // (2 if xp.short else 4))
+    max_lag = max(2, min(xp.exp.shape[0], model.shape[1]) // (2 if xp.short else 4))
     # Each member keeps its own aligned window (own_window), cut to the stage's FFT
     # length: a member's numbers never depend on the batch it was simulated in, so the
     # search and the final report agree (issue 5 problem 1).
-    al = align(xp.exp, safe[idx], xp.fs, max_lag=lag, own_window=True,
+    al = align(xp.exp, safe[idx], xp.fs, max_lag=max_lag, own_window=True,
                peak_fraction=PEAK_FRACTION)
     win = np.minimum(al.length, xp.lengths.n_fft)
     feats: dict[str, np.ndarray] = {}
