@@ -15,8 +15,13 @@ from vfensemble.hsv.network import (
     CROP_MARGIN_PX,
     INPUT_HW,
     MIN_CROP_PX,
+    clip_crop,
     crop_affine,
+    frame_logits,
+    load_network,
     locate,
+    preprocess,
+    run_network,
     segment_glottis_network,
     warp_to_input,
 )
@@ -71,10 +76,41 @@ def test_deterministic_and_frame_by_frame(recordings, predicted):
     rec = recordings[0]
     again = segment_glottis_network(rec.frames)
     assert np.array_equal(again, predicted[0])
-    # Each frame is segmented on its own: alone or in a batch, the same mask (up to pixels
-    # whose logit is within rounding of 0).
-    single = np.stack([segment_glottis_network(f[None])[0] for f in rec.frames[:3]])
-    assert (single != predicted[0][:3]).sum() <= 1e-4 * single.size
+    # A frame with a candidate of its own is segmented on its own: alone or in a batch, the
+    # same mask (up to pixels whose logit is within rounding of 0).
+    _, at_clip = frame_logits(rec.frames, load_network())
+    own = np.flatnonzero(~at_clip)[:3]
+    assert own.size == 3
+    single = np.stack([segment_glottis_network(rec.frames[i][None])[0] for i in own])
+    assert (single != predicted[0][own]).sum() <= 1e-4 * single.size
+    # The clip's order does not matter.
+    order = np.random.default_rng(1).permutation(len(rec.frames))
+    shuffled = segment_glottis_network(rec.frames[order])
+    assert (shuffled != predicted[0][order]).sum() <= 1e-4 * shuffled.size
+
+
+def test_a_frame_without_a_candidate_is_segmented_at_the_clips_crop(recordings):
+    rec = recordings[3]  # recording 450, 512x128: a tall frame, squashed by the locating pass
+    net = load_network()
+    frames = rec.frames.copy()
+    # A blank frame (an overexposed one, say) has no candidate: it takes the clip's crop (the
+    # median of the others'), no glottis is found there, and it stays closed.
+    frames[0] = 120.0
+    logits, at_clip = frame_logits(frames, net)
+    crops = [locate(z, frames.shape[1:]) for z in run_network(preprocess(frames), net)]
+    assert at_clip[0] and crops[0] is None and logits[0] is not None
+    # Its logits cover the clip's crop (clipped to the frame), and only it.
+    (cx, cy), side = clip_crop(crops)
+    rows, cols = np.nonzero(logits[0] != -30.0)  # outside the crop: the constant border
+    h, w = frames.shape[1:]
+    for found, centre, size in ((cols, cx, w), (rows, cy, h)):
+        assert abs(found.min() - max(0, centre - side / 2)) <= 2
+        assert abs(found.max() - min(size - 1, centre + side / 2)) <= 2
+    assert not segment_glottis_network(frames)[0].any()
+    # With no candidate in any frame there is no clip crop: every frame is closed.
+    assert clip_crop([None, None]) is None
+    flat = frame_logits(frames[:1], net)
+    assert flat[0] == [None] and flat[1].tolist() == [True]
 
 
 def test_the_crop_maps_frame_pixels_to_input_pixels_and_back():

@@ -6,10 +6,10 @@ has no held-out score of its own).
     python tools/fit_segmenter_rules.py --data /path/to/bagls_dev [--model net.onnx] \
         [--json benchmarks/results/segmenter_rules.json] [--include-holdout]
 
-Five rules of `vfensemble.hsv.network` are searched on a grid: the locating pass's
+Six rules of `vfensemble.hsv.network` are searched on a grid: the locating pass's
 `DETECT_LOGIT`, the segmenting pass's `MASK_LOGIT` and `MIN_REGION_FRACTION`, and the
-closed-frame rule's
-`MIN_OPEN_FRACTION` and `MIN_PEAK_LOGIT`. A grid point scores the mean Dice over open frames
+closed-frame rule's `MIN_OPEN_FRACTION`, `MIN_PEAK_LOGIT` and `MIN_PEAK_LOGIT_CLIP_CROP` (for
+frames segmented at the clip's crop). A grid point scores the mean Dice over open frames
 (non-empty expert mask), less the shortfall of the fraction of closed frames predicted empty
 below `CLOSED_TARGET` (the issue asks for both; the target keeps a margin over its 0.8 for
 recordings not tuned on). Leave-one-recording-out cross-validation says what the choice
@@ -37,30 +37,35 @@ MASK = (-0.5, 0.0, 0.5, 1.0)
 MIN_REGION = (0.0, 5e-5, 2e-4)
 MIN_OPEN = (0.0, 2.5e-4, 5e-4, 1e-3, 2e-3)
 MIN_PEAK = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0)
+MIN_PEAK_CLIP = (6.0, 7.0, 8.0, 10.0)
 CLOSED_TARGET = 0.9  # closed frames predicted empty, with a margin over the issue's 0.8
 
 
-def candidates(recording, logits: list, mask_logit: float, min_region: float) -> list[tuple]:
-    """Per frame: (Dice if kept or None for a closed expert mask, area fraction, peak logit)
-    of its glottis regions (area 0 where the locating pass saw nothing)."""
+def candidates(recording, logits: tuple[list, np.ndarray], mask_logit: float,
+               min_region: float) -> list[tuple]:
+    """Per frame: (Dice if kept or None for a closed expert mask, area fraction, peak logit,
+    segmented at the clip's crop) of its glottis regions (area 0 where no crop was found),
+    from `network.frame_logits`' pair."""
     out = []
-    for i, z in enumerate(logits):
+    for i, (z, at_clip) in enumerate(zip(*logits, strict=True)):
         truth = recording.masks[i]
         mask = network.glottis_regions(z, mask_logit, min_region) if z is not None else None
         if mask is None or not mask.any():
-            out.append((0.0 if truth.any() else None, 0.0, -np.inf))
+            out.append((0.0 if truth.any() else None, 0.0, -np.inf, at_clip))
             continue
         dice = dice_scores(mask[None], truth[None])[0]
         out.append((float(dice[0]) if dice.size else None, float(mask.mean()),
-                    float(z[mask].max())))
+                    float(z[mask].max()), at_clip))
     return out
 
 
-def tallies(frames: list[tuple], min_open: float, min_peak: float) -> np.ndarray:
+def tallies(frames: list[tuple], min_open: float, min_peak: float, min_peak_clip: float
+            ) -> np.ndarray:
     """(Dice sum, open frames, closed frames predicted empty, closed frames) of one recording."""
     t = np.zeros(4)
-    for dice, area, peak in frames:
-        keep = area > 0 and network.is_open(area, peak, min_open, min_peak)
+    for dice, area, peak, at_clip in frames:
+        keep = area > 0 and network.is_open(area, peak, min_open,
+                                            min_peak_clip if at_clip else min_peak)
         if dice is None:
             t[2:] += (not keep, 1)
         else:
@@ -98,15 +103,16 @@ def main() -> None:
         logits = [network.frame_logits(r.frames, net, detect) for r in recordings]
         flat_logits = network.frame_logits(flat, net, detect)
         for mask_logit, min_region in itertools.product(MASK, MIN_REGION):
-            flat_frames = [(None, float(m.mean()), float(z[m].max()) if m.any() else -np.inf)
-                           for z in flat_logits if z is not None
+            flat_frames = [(None, float(m.mean()), float(z[m].max()) if m.any() else -np.inf,
+                            at_clip)
+                           for z, at_clip in zip(*flat_logits, strict=True) if z is not None
                            for m in [network.glottis_regions(z, mask_logit, min_region)]]
             frames = [candidates(r, z, mask_logit, min_region)
                       for r, z in zip(recordings, logits, strict=True)]
-            for min_open, min_peak in itertools.product(MIN_OPEN, MIN_PEAK):
-                g = (detect, mask_logit, min_region, min_open, min_peak)
-                table[g] = np.array([tallies(f, min_open, min_peak) for f in frames])
-                if tallies(flat_frames, min_open, min_peak)[2] < len(flat_frames):
+            for rule in itertools.product(MIN_OPEN, MIN_PEAK, MIN_PEAK_CLIP):
+                g = (detect, mask_logit, min_region, *rule)
+                table[g] = np.array([tallies(f, *rule) for f in frames])
+                if tallies(flat_frames, *rule)[2] < len(flat_frames):
                     flat_bad.add(g)
         print(f"detect logit {detect} done", flush=True)
     grid = [g for g in table if g not in flat_bad]
@@ -118,7 +124,7 @@ def main() -> None:
         chosen[str(g)] = chosen.get(str(g), 0) + 1
         cv += table[g][k]
     names = ("detect_logit", "mask_logit", "min_region_fraction", "min_open_fraction",
-             "min_peak_logit")
+             "min_peak_logit", "min_peak_logit_clip_crop")
 
     def scored(t: np.ndarray) -> dict:
         s = score(t)
@@ -126,12 +132,14 @@ def main() -> None:
                 "closed_predicted_empty": round(s[2], 4)}
 
     before = (network.DETECT_LOGIT, network.MASK_LOGIT, network.MIN_REGION_FRACTION,
-              network.MIN_OPEN_FRACTION, network.MIN_PEAK_LOGIT)
+              network.MIN_OPEN_FRACTION, network.MIN_PEAK_LOGIT,
+              network.MIN_PEAK_LOGIT_CLIP_CROP)
     result = {
         "model": str(args.model or network.default_model().name),
         "recordings": len(recordings),
         "held_out_included": args.include_holdout,
-        "grid": dict(zip(names, (DETECT, MASK, MIN_REGION, MIN_OPEN, MIN_PEAK), strict=True)),
+        "grid": dict(zip(names, (DETECT, MASK, MIN_REGION, MIN_OPEN, MIN_PEAK, MIN_PEAK_CLIP),
+                         strict=True)),
         "score": f"mean Dice over open fitting frames less the shortfall of closed fitting "
                  f"frames predicted empty below {CLOSED_TARGET}",
         "best": dict(zip(names, best, strict=True)) | scored(table[best].sum(axis=0)),

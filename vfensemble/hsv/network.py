@@ -8,9 +8,12 @@ pixel. Inference needs OpenCV only: no PyTorch at run time.
 
 Per frame:
 1. Locate: the whole frame, area-resized to `INPUT_HW`, goes through the network. Pixels with
-   a logit above `DETECT_LOGIT` form regions; none: the frame is closed (empty mask). The
-   region with the largest probability mass is the glottis candidate; its box is that of the
-   region of positive logits holding it.
+   a logit above `DETECT_LOGIT` form regions. The region with the largest probability mass
+   is the glottis candidate; its box is that of the region of positive logits holding it.
+   A frame without a candidate takes the clip's crop (`clip_crop`: the median centre and
+   side of the crops of the frames that have one), since the glottis stays where the camera
+   put it; a clip without any candidate is closed throughout. (What the locating pass misses
+   most is a wide-open glottis squashed by the resize of a tall frame.)
 2. Segment: a square crop centred on the candidate's box, of side `CROP_GAIN` x the box's
    longer side + `CROP_MARGIN_PX` (at least `MIN_CROP_PX`; native pixels), is resampled to
    `INPUT_HW` (so a small glottis keeps its pixels, or gains some) and goes through the same
@@ -18,9 +21,11 @@ Per frame:
    `MASK_LOGIT`; outside the crop there is no glottis.
 3. Clean: regions smaller than `MIN_REGION_FRACTION` of the frame are dropped; a frame whose
    remaining glottis is smaller than `MIN_OPEN_FRACTION` of the frame, or whose highest logit
-   is below `MIN_PEAK_LOGIT`, is closed.
+   is below `MIN_PEAK_LOGIT` (`MIN_PEAK_LOGIT_CLIP_CROP` for a frame at the clip's crop,
+   which no candidate of its own vouches for), is closed.
 The rules' values are chosen on the fitting part only (`tools/fit_segmenter_rules.py`).
-Frames are independent: the result does not depend on the clip's length or order.
+A frame with a candidate of its own is segmented on its own; one without depends on the
+clip's other frames through `clip_crop` only. The result does not depend on the clip's order.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ MIN_CROP_PX = 40.0  # the smallest crop side (native pixels)
 MIN_REGION_FRACTION = 2e-4  # smaller regions are speckle, as a fraction of the frame
 MIN_OPEN_FRACTION = 0.0  # less glottis than this fraction of the frame: closed
 MIN_PEAK_LOGIT = 6.0  # a glottis whose highest logit is below this: closed
+MIN_PEAK_LOGIT_CLIP_CROP = 7.0  # the same for a frame segmented at the clip's crop
 BATCH = 16  # images per forward pass (memory stays below ~100 MB)
 _OUTSIDE = -30.0  # logit given to pixels outside the crop (surely background)
 
@@ -149,14 +155,29 @@ def locate(logits: np.ndarray, frame_hw: tuple[int, int], detect_logit: float = 
     return center, side
 
 
+def clip_crop(crops: list[tuple[np.ndarray, float] | None]) -> tuple[np.ndarray, float] | None:
+    """The clip's crop (centre (x, y), side) in frame pixels: the median centre and median
+    side of the frames' crops from `locate`, or None where no frame has one."""
+    found = [c for c in crops if c is not None]
+    if not found:
+        return None
+    return (np.median([c[0] for c in found], axis=0),
+            float(np.median([c[1] for c in found])))
+
+
 def frame_logits(frames: np.ndarray, net: cv2.dnn.Net, detect_logit: float = DETECT_LOGIT
-                 ) -> list[np.ndarray | None]:
+                 ) -> tuple[list[np.ndarray | None], np.ndarray]:
     """Per grey frame (N, H, W): the segmenting pass's logits warped back onto the frame
-    (H, W) float32 (outside the crop: very negative), or None where the locating pass sees
-    no candidate above `detect_logit`."""
+    (H, W) float32 (outside the crop: very negative), at the frame's own crop, or at the
+    clip's (`clip_crop`) where the locating pass sees no candidate above `detect_logit`;
+    None for every frame where no frame of the clip has a candidate. Also (N,) bool: True
+    where a frame was segmented at the clip's crop."""
     frames = np.asarray(frames, dtype=np.float32)
     n, fh, fw = frames.shape
     crops = [locate(z, (fh, fw), detect_logit) for z in run_network(preprocess(frames), net)]
+    at_clip = np.array([c is None for c in crops], dtype=bool)
+    fallback = clip_crop(crops)
+    crops = [fallback if c is None else c for c in crops]
     found = [i for i, c in enumerate(crops) if c is not None]
     affines = [crop_affine(*crops[i]) for i in found]
     x = np.empty((len(found), 1, *INPUT_HW), dtype=np.float32)
@@ -166,7 +187,7 @@ def frame_logits(frames: np.ndarray, net: cv2.dnn.Net, detect_logit: float = DET
     for i, a, z in zip(found, affines, run_network(x, net), strict=True):
         out[i] = cv2.warpAffine(z, a, (fw, fh), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                 borderMode=cv2.BORDER_CONSTANT, borderValue=_OUTSIDE)
-    return out
+    return out, at_clip
 
 
 def glottis_regions(logits: np.ndarray, mask_logit: float = MASK_LOGIT,
@@ -187,11 +208,14 @@ def is_open(area_fraction: float, peak_logit: float, min_open_fraction: float = 
     return area_fraction >= min_open_fraction and peak_logit >= min_peak_logit
 
 
-def clean_mask(logits: np.ndarray) -> np.ndarray:
+def clean_mask(logits: np.ndarray, at_clip_crop: bool = False) -> np.ndarray:
     """Mask (H, W) bool of a frame's logits (H, W): `glottis_regions`, emptied where
-    `is_open` says the frame is closed."""
+    `is_open` says the frame is closed (at `MIN_PEAK_LOGIT_CLIP_CROP` for a frame segmented
+    at the clip's crop)."""
     mask = glottis_regions(logits)
-    if not mask.any() or not is_open(mask.mean(), float(logits[mask].max())):
+    peak = MIN_PEAK_LOGIT_CLIP_CROP if at_clip_crop else MIN_PEAK_LOGIT
+    if not mask.any() or not is_open(mask.mean(), float(logits[mask].max()),
+                                     min_peak_logit=peak):
         return np.zeros_like(mask)
     return mask
 
@@ -203,7 +227,8 @@ def segment_glottis_network(frames: np.ndarray, model: str | os.PathLike | None 
     empty masks."""
     frames = np.asarray(frames, dtype=np.float32)
     masks = np.zeros(frames.shape, dtype=bool)
-    for i, z in enumerate(frame_logits(frames, load_network(model))):
+    logits, at_clip = frame_logits(frames, load_network(model))
+    for i, z in enumerate(logits):
         if z is not None:
-            masks[i] = clean_mask(z)
+            masks[i] = clean_mask(z, bool(at_clip[i]))
     return masks
