@@ -11,6 +11,7 @@ import pytest
 from vfensemble.hsv.devset import HOLDOUT_IDS, dice_scores, read_recording_folder, recording_folders
 from vfensemble.hsv.extract import DEFAULT_SEGMENTER
 from vfensemble.hsv.network import (
+    BATCH,
     CROP_GAIN,
     CROP_MARGIN_PX,
     INPUT_HW,
@@ -111,6 +112,15 @@ def test_a_frame_without_a_candidate_is_segmented_at_the_clips_crop(recordings):
     assert clip_crop([None, None]) is None
     flat = frame_logits(frames[:1], net)
     assert flat[0] == [None] and flat[1].tolist() == [True]
+
+
+def test_a_clip_longer_than_a_batch_is_segmented_as_one(recordings, predicted):
+    # Three copies of a recording (30 frames, BATCH 16: the passes run in chunks): each copy's
+    # masks are the recording's (its clip crop is the same median), and the chunks join up.
+    rec, pred = recordings[3], predicted[3]
+    assert 3 * len(rec.frames) > BATCH
+    long = segment_glottis_network(np.concatenate([rec.frames] * 3))
+    assert (long != np.concatenate([pred] * 3)).sum() <= 1e-4 * long.size
 
 
 def test_the_crop_maps_frame_pixels_to_input_pixels_and_back():

@@ -33,8 +33,11 @@ def test_sigint_stops_a_long_simulate_within_seconds(tmp_path):
     # before it lets Ctrl-C through (a compile, not a simulation, would be timed).
     warm = cmd[:5] + ["2000"] + cmd[6:-1] + [str(tmp_path / "warm")]
     subprocess.run(warm, capture_output=True, env=env, timeout=600, check=True)
+    # Ctrl-C as at a terminal: the child's SIGINT at its default (pytest-xdist's workers, like
+    # a shell's background jobs, ignore it, and a child inherits that).
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env)
+                            env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         # Taichi's thread pool appears with ti.init; the kernel (cached) runs right after
         t0 = time.monotonic()

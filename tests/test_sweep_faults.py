@@ -227,9 +227,12 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_table(reference, tmp_
     spec, _, table = reference
     folder = tmp_path / "sw"
     env = {**os.environ, "ENABLE_TAICHI_HEADER_PRINT": "0", "TI_SKIP_VERSION_CHECK": "ON"}
+    # SIGINT at its default in the child, as at a terminal (pytest-xdist's workers ignore it,
+    # and a child inherits that).
     proc = subprocess.Popen([sys.executable, "-m", "vfensemble", "sweep", str(spec), "--out",
                              str(folder)], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     first = folder / "shards" / NAMES[0]
     deadline = time.monotonic() + 300
     while not first.exists() and proc.poll() is None and time.monotonic() < deadline:

@@ -165,28 +165,50 @@ def clip_crop(crops: list[tuple[np.ndarray, float] | None]) -> tuple[np.ndarray,
             float(np.median([c[1] for c in found])))
 
 
-def frame_logits(frames: np.ndarray, net: cv2.dnn.Net, detect_logit: float = DETECT_LOGIT
-                 ) -> tuple[list[np.ndarray | None], np.ndarray]:
-    """Per grey frame (N, H, W): the segmenting pass's logits warped back onto the frame
-    (H, W) float32 (outside the crop: very negative), at the frame's own crop, or at the
-    clip's (`clip_crop`) where the locating pass sees no candidate above `detect_logit`;
-    None for every frame where no frame of the clip has a candidate. Also (N,) bool: True
-    where a frame was segmented at the clip's crop."""
+def frame_crops(frames: np.ndarray, net: cv2.dnn.Net, detect_logit: float = DETECT_LOGIT
+                ) -> tuple[list[tuple[np.ndarray, float] | None], np.ndarray]:
+    """Per grey frame (N, H, W): its crop (centre (x, y), side; frame pixels) from the
+    locating pass, the clip's (`clip_crop`) where it sees no candidate above `detect_logit`,
+    None for every frame where no frame of the clip has one; and (N,) bool, True where a
+    frame takes the clip's crop. `BATCH` frames at a time (a long clip's inputs are never
+    all held at once)."""
     frames = np.asarray(frames, dtype=np.float32)
-    n, fh, fw = frames.shape
-    crops = [locate(z, (fh, fw), detect_logit) for z in run_network(preprocess(frames), net)]
+    crops: list[tuple[np.ndarray, float] | None] = []
+    for start in range(0, len(frames), BATCH):
+        crops += [locate(z, frames.shape[1:], detect_logit)
+                  for z in run_network(preprocess(frames[start:start + BATCH]), net)]
     at_clip = np.array([c is None for c in crops], dtype=bool)
     fallback = clip_crop(crops)
-    crops = [fallback if c is None else c for c in crops]
+    return [fallback if c is None else c for c in crops], at_clip
+
+
+def crop_logits(frames: np.ndarray, crops: list[tuple[np.ndarray, float]], net: cv2.dnn.Net
+                ) -> list[np.ndarray]:
+    """The segmenting pass: per grey frame (n, H, W) and its crop, the network's logits on
+    the crop warped back onto the frame (H, W) float32 (outside the crop: very negative)."""
+    fh, fw = frames.shape[1:]
+    affines = [crop_affine(*c) for c in crops]
+    x = np.empty((len(crops), 1, *INPUT_HW), dtype=np.float32)
+    for k, (f, a) in enumerate(zip(frames, affines, strict=True)):
+        x[k, 0] = standardise(warp_to_input(f, a))
+    return [cv2.warpAffine(z, a, (fw, fh), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=_OUTSIDE)
+            for a, z in zip(affines, run_network(x, net), strict=True)]
+
+
+def frame_logits(frames: np.ndarray, net: cv2.dnn.Net, detect_logit: float = DETECT_LOGIT
+                 ) -> tuple[list[np.ndarray | None], np.ndarray]:
+    """Per grey frame (N, H, W): the segmenting pass's logits on the frame (`crop_logits`)
+    at its crop from `frame_crops`, None where it has none; and `frame_crops`' (N,) bool.
+    Holds every frame's logits: for choosing rules on short clips (`segment_glottis_network`
+    keeps only masks)."""
+    frames = np.asarray(frames, dtype=np.float32)
+    crops, at_clip = frame_crops(frames, net, detect_logit)
     found = [i for i, c in enumerate(crops) if c is not None]
-    affines = [crop_affine(*crops[i]) for i in found]
-    x = np.empty((len(found), 1, *INPUT_HW), dtype=np.float32)
-    for k, (i, a) in enumerate(zip(found, affines, strict=True)):
-        x[k, 0] = standardise(warp_to_input(frames[i], a))
-    out: list[np.ndarray | None] = [None] * n
-    for i, a, z in zip(found, affines, run_network(x, net), strict=True):
-        out[i] = cv2.warpAffine(z, a, (fw, fh), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                borderMode=cv2.BORDER_CONSTANT, borderValue=_OUTSIDE)
+    out: list[np.ndarray | None] = [None] * len(frames)
+    for i, z in zip(found, crop_logits(frames[found], [crops[i] for i in found], net),
+                    strict=True):
+        out[i] = z
     return out, at_clip
 
 
@@ -227,8 +249,13 @@ def segment_glottis_network(frames: np.ndarray, model: str | os.PathLike | None 
     empty masks."""
     frames = np.asarray(frames, dtype=np.float32)
     masks = np.zeros(frames.shape, dtype=bool)
-    logits, at_clip = frame_logits(frames, load_network(model))
-    for i, z in enumerate(logits):
-        if z is not None:
+    net = load_network(model)
+    crops, at_clip = frame_crops(frames, net)
+    if crops and crops[0] is None:  # no candidate in any frame: closed throughout
+        return masks
+    # `BATCH` frames at a time: a frame's logits are 4 bytes per pixel, its mask 1.
+    for start in range(0, len(frames), BATCH):
+        stop = min(start + BATCH, len(frames))
+        for i, z in enumerate(crop_logits(frames[start:stop], crops[start:stop], net), start):
             masks[i] = clean_mask(z, bool(at_clip[i]))
     return masks
