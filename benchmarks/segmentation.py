@@ -2,7 +2,7 @@
 
     python benchmarks/segmentation.py --data /path/to/bagls_dev \
         [--segmenters classical,network] [--json benchmarks/results/segmentation.json] \
-        [--estimate earlier_segmentation.json]
+        [--estimate earlier_segmentation.json] [--model candidate.onnx]
 
 Scores per the split's README: Dice per frame with a non-empty expert mask, averaged over the
 frames of a part; closed frames (empty expert mask) as the fraction predicted empty. Reported
@@ -27,6 +27,7 @@ which it is given as one clip. The network segments each frame on its own.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 from collections import defaultdict
@@ -49,8 +50,12 @@ def summary(dice: list[np.ndarray], closed: list[np.ndarray]) -> dict:
             "closed_frames": int(c.size)}
 
 
-def score(name: str, recordings: list) -> dict:
+def score(name: str, recordings: list, model: Path | None = None) -> dict:
+    """Scores of segmenter `name` on `recordings` (module docstring); `model`: a network file
+    other than the shipped one, for `network`."""
     segment = SEGMENTERS[name]
+    if name == "network" and model is not None:
+        segment = functools.partial(segment_glottis_network, model=model)
     rows, seconds, frames = [], 0.0, 0
     segment(recordings[0].frames[:2])  # load and warm up outside the timing
     for rec in recordings:
@@ -79,7 +84,11 @@ def score(name: str, recordings: list) -> dict:
             "part": "held_out" if rec.video_id in HOLDOUT_IDS else "fit", "camera": rec.camera,
             "size_hw": list(rec.frames.shape[1:]), "mean_dice_open": round(float(dice.mean()), 4),
             "closed_frames": int(closed.size), "closed_predicted_empty": int(closed.sum())}
-    if name == "network":
+    if name == "network" and model is not None:
+        out["model"] = str(model)
+        out["trained_on"] = "unknown to this script (--model): held_out is held out only if "\
+                            "the model was trained without HOLDOUT_IDS"
+    elif name == "network":
         out["trained_on"] = (
             "all development recordings, HOLDOUT_IDS included: not a held-out score (see "
             "generalization_estimate)" if MODEL_TRAINED_ON_HOLDOUT
@@ -115,6 +124,9 @@ def main() -> None:
     ap.add_argument("--estimate", type=Path, default=None,
                     help="a JSON of this script for the network trained without the held-out "
                          "part: its held-out score is kept as generalization_estimate")
+    ap.add_argument("--model", type=Path, default=None,
+                    help="score this network file instead of the shipped one (a candidate "
+                         "from tools/train_segmenter.py; the shipped rules apply)")
     args = ap.parse_args()
     cv2.setNumThreads(2)
     kept = None
@@ -129,7 +141,7 @@ def main() -> None:
               "scoring": "Dice per open frame, averaged over frames; closed frames: fraction "
                          "predicted empty", "segmenters": {}}
     for name in args.segmenters.split(","):
-        r = score(name, recordings)
+        r = score(name, recordings, args.model)
         result["segmenters"][name] = r
         for part, s in r["parts"].items():
             seen = name == "network" and MODEL_TRAINED_ON_HOLDOUT and part != "fit"
