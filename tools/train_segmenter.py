@@ -168,10 +168,13 @@ def grey(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return (image @ w).astype(np.float32)
 
 
-def sample(fr: Frame, rng: np.random.Generator, whole: bool) -> tuple[np.ndarray, np.ndarray]:
+def sample(fr: Frame, rng: np.random.Generator, whole: bool, strength: float = 1.0
+           ) -> tuple[np.ndarray, np.ndarray]:
     """(input image before standardising, target) of `INPUT_HW` from one frame: the whole
     frame as the locating pass sees it, or a crop as the segmenting pass sees it, with
-    random rotation, flips and scale."""
+    random rotation, flips and scale, and `intensity` changes; `strength` scales the ranges
+    of rotation, scale, shift and grey levels (1: the recipe's; the random stream is the same
+    at any strength)."""
     image = grey(fr.image, rng)
     rows, cols = fr.mask.shape
     h, w = INPUT_HW
@@ -200,12 +203,12 @@ def sample(fr: Frame, rng: np.random.Generator, whole: bool) -> tuple[np.ndarray
         mask = fr.mask
         center, scale = np.array([w / 2, h / 2]), 1.0
     # Rotation, anisotropic scale, flips and shift about the input's centre, after `base`.
-    angle = np.deg2rad(rng.uniform(-25, 25))
-    s = np.exp(rng.uniform(-0.3, 0.3, size=2)) * scale
+    angle = np.deg2rad(strength * rng.uniform(-25, 25))
+    s = np.exp(strength * rng.uniform(-0.3, 0.3, size=2)) * scale
     flip = np.diag([-1.0 if rng.random() < 0.5 else 1.0, -1.0 if rng.random() < 0.3 else 1.0])
     rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
     lin = rot @ np.diag(s) @ flip
-    shift = rng.uniform(-0.1, 0.1, size=2) * (w, h) if whole else np.zeros(2)
+    shift = strength * rng.uniform(-0.1, 0.1, size=2) * (w, h) if whole else np.zeros(2)
     aug = np.eye(3)
     aug[:2, :2] = lin
     aug[:2, 2] = center - lin @ center + shift
@@ -218,20 +221,20 @@ def sample(fr: Frame, rng: np.random.Generator, whole: bool) -> tuple[np.ndarray
     else:
         x = warp_to_input(image, affine)
         y = warp_to_input(mask, affine)
-    return intensity(x, rng), y
+    return intensity(x, rng, strength), y
 
 
-def intensity(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def intensity(x: np.ndarray, rng: np.random.Generator, strength: float = 1.0) -> np.ndarray:
     """Grey-level changes: gamma, gain and offset (with clipping), a linear illumination
-    gradient, blur, noise."""
+    gradient, blur, noise; `strength` scales their ranges (in log for the gain)."""
     h, w = x.shape
-    x = np.clip(x / 255.0, 0, 1) ** np.exp(rng.uniform(-0.5, 0.5))
+    x = np.clip(x / 255.0, 0, 1) ** np.exp(strength * rng.uniform(-0.5, 0.5))
     yy, xx = np.mgrid[-0.5:0.5:h * 1j, -0.5:0.5:w * 1j]
-    x = x * (1 + rng.uniform(-0.5, 0.5) * xx + rng.uniform(-0.5, 0.5) * yy)
-    x = np.clip(x * rng.uniform(0.6, 1.5) + rng.uniform(-0.1, 0.1), 0, 1.2)
-    if rng.random() < 0.3:
+    x = x * (1 + strength * rng.uniform(-0.5, 0.5) * xx + strength * rng.uniform(-0.5, 0.5) * yy)
+    x = np.clip(x * rng.uniform(0.6, 1.5) ** strength + strength * rng.uniform(-0.1, 0.1), 0, 1.2)
+    if rng.random() < 0.3 * strength:
         x = cv2.GaussianBlur(x.astype(np.float32), (0, 0), rng.uniform(0.5, 1.8))
-    x = x + rng.normal(0, rng.uniform(0, 0.05), size=x.shape)
+    x = x + strength * rng.normal(0, rng.uniform(0, 0.05), size=x.shape)
     return (x * 255.0).astype(np.float32)
 
 
@@ -267,6 +270,9 @@ def main() -> None:
     ap.add_argument("--include-holdout", action="store_true",
                     help="train on all recordings, the held-out ones too (the final fit: the "
                          "held-out score then belongs to the model trained without them)")
+    ap.add_argument("--augment-strength", type=float, default=1.0,
+                    help="scale of the augmentation's ranges (1: the recipe's); a last, milder "
+                         "run fits the frames as they are")
     # One thread: on 2 shared cores, two OpenMP threads wait on each other (measured 6x slower)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
@@ -303,7 +309,8 @@ def main() -> None:
             idx = rng.integers(0, len(frames), size=args.batch)
         else:
             idx = rng.choice(len(frames), size=args.batch, p=weights)
-        pairs = [sample(frames[i], rng, rng.random() < args.whole) for i in idx]
+        pairs = [sample(frames[i], rng, rng.random() < args.whole, args.augment_strength)
+                 for i in idx]
         x = np.stack([standardise(p[0]) for p in pairs])[:, None].astype(np.float32)
         y = np.stack([p[1] for p in pairs])[:, None].astype(np.float32)
         model.train()
