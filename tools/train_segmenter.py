@@ -112,6 +112,52 @@ def load_onnx_weights(model: UNet, path: Path) -> None:
             up.bias.copy_(torch.from_numpy(init[f"up.{i}.bias"]))
 
 
+def onnx_widths(path: Path) -> tuple[int, ...]:
+    """The per-level widths of an exported `UNet` ONNX file (from its down blocks' first
+    convolutions)."""
+    import onnx
+
+    graph = onnx.load(str(path)).graph
+    convs = [n for n in graph.node if n.op_type == "Conv"]
+    shapes = {t.name: tuple(t.dims) for t in graph.initializer}
+    levels = (len(convs) - 1 + 2) // 4  # 2 per down block, 2 per merge block, 1 head
+    return tuple(int(shapes[convs[2 * i].input[1]][0]) for i in range(levels))
+
+
+def widen(narrow: UNet, wide: UNet, rng: torch.Generator) -> None:
+    """`wide` (the same levels, at least as many channels at each) computing what `narrow`
+    computes (function-preserving widening, as Net2Net's but with new channels that start
+    small and random): each old channel keeps its weights and reads old channels only; each
+    new channel reads every channel with small random weights (a tenth of He's scale), and
+    no old channel reads it yet, so training grows it from zero influence."""
+    def in_map(name: str, n_in: int, w_in: int) -> torch.Tensor:
+        if name.split(".")[0] == "merge" and name.split(".")[2:] == ["0", "weight"]:
+            half_n, half_w = n_in // 2, w_in // 2  # [up(x), skip]: both halves widen
+            return torch.cat([torch.arange(half_n), half_w + torch.arange(half_n)])
+        return torch.arange(n_in)
+
+    old = dict(narrow.named_parameters()) | dict(narrow.named_buffers())
+    with torch.no_grad():
+        for name, t in list(wide.named_parameters()) + list(wide.named_buffers()):
+            o = old[name]
+            if t.shape == o.shape:
+                t.copy_(o)
+                continue
+            if t.dim() == 1:  # biases and batch-norm vectors: old entries, then identity
+                fill = {"weight": 1.0, "running_var": 1.0 - 1e-5}.get(name.rsplit(".", 1)[-1],
+                                                                        0.0)
+                t.fill_(fill)
+                t[:o.shape[0]] = o
+                continue
+            transposed = name.startswith("up.")  # ConvTranspose2d: (in, out, k, k)
+            w = t.transpose(0, 1) if transposed else t
+            ow = o.transpose(0, 1) if transposed else o
+            fan_in = w.shape[1] * w.shape[2] * w.shape[3]
+            w.copy_(torch.randn(w.shape, generator=rng) * 0.1 * np.sqrt(2.0 / fan_in))
+            w[:ow.shape[0]] = 0.0
+            w[:ow.shape[0]][:, in_map(name, ow.shape[1], w.shape[1])] = ow
+
+
 def freeze_norms(model: nn.Module) -> None:
     """Batch norms to eval mode with fixed parameters (weights from a folded ONNX file)."""
     for m in model.modules():
@@ -270,6 +316,10 @@ def main() -> None:
     ap.add_argument("--include-holdout", action="store_true",
                     help="train on all recordings, the held-out ones too (the final fit: the "
                          "held-out score then belongs to the model trained without them)")
+    ap.add_argument("--widths", default=None,
+                    help="channels per level, e.g. 8,16,32,128,256 (default: those of --init, "
+                         "else 8,16,32,64,128); wider than --init's: the network is widened "
+                         "without changing what it computes (`widen`), then trained")
     ap.add_argument("--augment-strength", type=float, default=1.0,
                     help="scale of the augmentation's ranges (1: the recipe's); a last, milder "
                          "run fits the frames as they are")
@@ -289,9 +339,16 @@ def main() -> None:
     weights /= weights.sum()
     print(f"{small.sum()} frames with a glottis below {SMALL_PX} px, sampled with weight "
           f"{args.small_weight}", flush=True)
-    model = UNet()
     frozen = args.init is not None and args.init.suffix == ".onnx"
-    if frozen:
+    base = onnx_widths(args.init) if frozen else (8, 16, 32, 64, 128)
+    widths = tuple(int(w) for w in args.widths.split(",")) if args.widths else base
+    model = UNet(widths)
+    if frozen and widths != base:
+        narrow = UNet(base)
+        load_onnx_weights(narrow, args.init)
+        widen(narrow, model, torch.Generator().manual_seed(args.seed))
+        print(f"widened {base} -> {widths}", flush=True)
+    elif frozen:
         load_onnx_weights(model, args.init)
     elif args.init is not None:
         model.load_state_dict(torch.load(args.init))
