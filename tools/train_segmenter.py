@@ -120,7 +120,7 @@ def onnx_widths(path: Path) -> tuple[int, ...]:
     graph = onnx.load(str(path)).graph
     convs = [n for n in graph.node if n.op_type == "Conv"]
     shapes = {t.name: tuple(t.dims) for t in graph.initializer}
-    levels = (len(convs) - 1 + 2) // 4  # 2 per down block, 2 per merge block, 1 head
+    levels = (len(convs) + 1) // 4  # 2 per down block, 2 per merge block (one fewer), 1 head
     return tuple(int(shapes[convs[2 * i].input[1]][0]) for i in range(levels))
 
 
@@ -137,6 +137,7 @@ def widen(narrow: UNet, wide: UNet, rng: torch.Generator) -> None:
         return torch.arange(n_in)
 
     old = dict(narrow.named_parameters()) | dict(narrow.named_buffers())
+    eps = next(m.eps for m in wide.modules() if isinstance(m, nn.BatchNorm2d))
     with torch.no_grad():
         for name, t in list(wide.named_parameters()) + list(wide.named_buffers()):
             o = old[name]
@@ -144,8 +145,8 @@ def widen(narrow: UNet, wide: UNet, rng: torch.Generator) -> None:
                 t.copy_(o)
                 continue
             if t.dim() == 1:  # biases and batch-norm vectors: old entries, then identity
-                fill = {"weight": 1.0, "running_var": 1.0 - 1e-5}.get(name.rsplit(".", 1)[-1],
-                                                                        0.0)
+                fill = {"weight": 1.0, "running_var": 1.0 - eps}.get(name.rsplit(".", 1)[-1],
+                                                                       0.0)
                 t.fill_(fill)
                 t[:o.shape[0]] = o
                 continue

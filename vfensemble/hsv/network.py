@@ -31,6 +31,7 @@ clip's other frames through `clip_crop` only. The result does not depend on the 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from importlib import resources
 from pathlib import Path
 
@@ -196,6 +197,17 @@ def crop_logits(frames: np.ndarray, crops: list[tuple[np.ndarray, float]], net: 
             for a, z in zip(affines, run_network(x, net), strict=True)]
 
 
+def cropped_logits(frames: np.ndarray, crops: list[tuple[np.ndarray, float] | None],
+                   net: cv2.dnn.Net) -> Iterator[tuple[int, np.ndarray]]:
+    """(frame index, `crop_logits`' logits on that frame) for each frame with a crop, `BATCH`
+    frames at a time, in frame order: a frame's logits are 4 bytes per pixel, so a long clip's
+    are never all held at once."""
+    found = [i for i, c in enumerate(crops) if c is not None]
+    for start in range(0, len(found), BATCH):
+        idx = found[start:start + BATCH]
+        yield from zip(idx, crop_logits(frames[idx], [crops[i] for i in idx], net), strict=True)
+
+
 def frame_logits(frames: np.ndarray, net: cv2.dnn.Net, detect_logit: float = DETECT_LOGIT
                  ) -> tuple[list[np.ndarray | None], np.ndarray]:
     """Per grey frame (N, H, W): the segmenting pass's logits on the frame (`crop_logits`)
@@ -204,10 +216,8 @@ def frame_logits(frames: np.ndarray, net: cv2.dnn.Net, detect_logit: float = DET
     keeps only masks)."""
     frames = np.asarray(frames, dtype=np.float32)
     crops, at_clip = frame_crops(frames, net, detect_logit)
-    found = [i for i, c in enumerate(crops) if c is not None]
     out: list[np.ndarray | None] = [None] * len(frames)
-    for i, z in zip(found, crop_logits(frames[found], [crops[i] for i in found], net),
-                    strict=True):
+    for i, z in cropped_logits(frames, crops, net):
         out[i] = z
     return out, at_clip
 
@@ -251,11 +261,6 @@ def segment_glottis_network(frames: np.ndarray, model: str | os.PathLike | None 
     masks = np.zeros(frames.shape, dtype=bool)
     net = load_network(model)
     crops, at_clip = frame_crops(frames, net)
-    if crops and crops[0] is None:  # no candidate in any frame: closed throughout
-        return masks
-    # `BATCH` frames at a time: a frame's logits are 4 bytes per pixel, its mask 1.
-    for start in range(0, len(frames), BATCH):
-        stop = min(start + BATCH, len(frames))
-        for i, z in enumerate(crop_logits(frames[start:stop], crops[start:stop], net), start):
-            masks[i] = clean_mask(z, bool(at_clip[i]))
+    for i, z in cropped_logits(frames, crops, net):
+        masks[i] = clean_mask(z, bool(at_clip[i]))
     return masks
