@@ -6,9 +6,13 @@ output must appear in what it prints, in order: consecutive lines stay consecuti
 `...` stands for any number of lines. Two lines match when they have the same words and the
 same numbers to the README's printed precision (one unit of the last shown digit, or 0.5 %
 for counts of chaotic members that another CPU's rounding can move); wall times (`2.2 s`,
-`229 members/s`) are not compared. Commands run in order in one temporary folder that sees
-the repository's `datasets/` and `vfensemble/`; their outputs go under `recordings/` there,
-never into the repository.
+`229 members/s`) are not compared. A region (`Region at level ...`) comes from a profile
+search whose few tour iterations amplify the last bits in which CPUs differ (an AVX-512
+machine prints other pieces than the README's, their ends hundredths to tenths apart), so in
+a command that prints one, its lines are compared by kind (`REGION_LINES`), not by numbers or
+class order, and each factor's pieces as one group, whatever their number.
+Commands run in order in one temporary folder that sees the repository's `datasets/` and
+`vfensemble/`; their outputs go under `recordings/` there, never into the repository.
 
 `python tests/test_readme_tour.py --write` runs the tour and rewrites the README's shown
 lines from the real output (each shown line is replaced by the printed line it matches).
@@ -117,6 +121,43 @@ def lines_match(shown: str, printed: str) -> bool:
     return all(_close(a, b) for a, b in zip(s_nums, p_nums, strict=True))
 
 
+# The lines of a region's report, by kind; `piece` lines carry their factor as group 1.
+REGION_LINES = tuple(re.compile(p) for p in (
+    r"^\s*Q_lr \[[^]]*\], Q_ap \[[^]]*\]$",
+    r"^\s*piece \((Q_lr|Q_ap)\): ",
+    r"^\s*widened for the search: ",
+    r"^\s*class probabilities over the region: ",
+    r"^\s*WARNING: the best fit is worse than the stated noise allows ",
+    r"^\s*point: Q_lr ",
+    r"^\S+: region at level [\d.]+: ",
+    r"^\s*(?:(?:healthy|nodule|paralysis|polyp) [\d.]+(?:, |$)){4}",
+))
+
+
+def region_kind(line: str) -> str | None:
+    """Which line of a region's report `line` is (`piece` lines: per factor), else None."""
+    for i, pattern in enumerate(REGION_LINES):
+        if m := pattern.match(line):
+            return f"{i}{m.groups()}"
+    return None
+
+
+def collapse_pieces(lines: list[str]) -> list[str]:
+    """`lines` with each run of one factor's `piece` lines kept as its first line."""
+    out: list[str] = []
+    for line in lines:
+        kind = region_kind(line)
+        if not (kind and kind.startswith("1") and out and region_kind(out[-1]) == kind):
+            out.append(line)
+    return out
+
+
+def region_lines_match(shown: str, printed: str) -> bool:
+    """`lines_match`, except that a region's lines match by kind."""
+    kind = region_kind(shown)
+    return kind == region_kind(printed) if kind else lines_match(shown, printed)
+
+
 def same_words(shown: str, printed: str) -> bool:
     return _numbers(shown)[0] == _numbers(printed)[0]
 
@@ -165,12 +206,36 @@ def test_the_readme_has_a_tour():
     assert all(s.command.split()[0] in ("vfensemble", *SETUP) for s in STEPS)
 
 
+def test_region_lines_match_by_kind_and_other_lines_by_number():
+    shown = ["x: region at level 0.95: Q_lr [1.149, 1.346], Q_ap [1.064, 1.308] (10 pieces)",
+             "  piece (Q_lr): Q_lr [1.149, 1.171]", "  piece (Q_lr): Q_lr [1.273, 1.346]",
+             "  piece (Q_ap): Q_ap [1.064, 1.101]",
+             "  paralysis 0.777, healthy 0.137, nodule 0.050, polyp 0.036",
+             "  best fit Q_lr 1.304, Q_ap 1.078"]
+    other_cpu = ["x: region at level 0.95: Q_lr [1.209, 1.355], Q_ap [1.060, 1.525] (7 pieces)",
+                 "  piece (Q_lr): Q_lr [1.280, 1.355]", "  piece (Q_ap): Q_ap [1.060, 1.202]",
+                 "  piece (Q_ap): Q_ap [1.521, 1.525]",
+                 "  paralysis 0.706, healthy 0.136, polyp 0.087, nodule 0.071",
+                 "  best fit Q_lr 1.304, Q_ap 1.078"]
+    assert match(collapse_pieces(shown), collapse_pieces(other_cpu), region_lines_match) \
+        == [0, 1, 2, 3, 4]
+    moved = other_cpu[:-1] + ["  best fit Q_lr 1.404, Q_ap 1.078"]
+    assert isinstance(match(collapse_pieces(shown), collapse_pieces(moved),
+                            region_lines_match), str)
+    no_ap_piece = [line for line in other_cpu if "piece (Q_ap)" not in line]
+    assert isinstance(match(collapse_pieces(shown), collapse_pieces(no_ap_piece),
+                            region_lines_match), str)
+
+
 @pytest.mark.parametrize("index", range(len(STEPS)), ids=[s.command for s in STEPS])
 def test_tour_command_prints_what_the_readme_shows(tour, index):
     step = STEPS[index]
     code, printed, stderr = tour[index]
     assert code == expected_exit(step), f"{step.command}: exit {code}\n{stderr}"
-    got = match(step.shown, printed)
+    if any("egion at level" in line for line in printed):
+        got = match(collapse_pieces(step.shown), collapse_pieces(printed), region_lines_match)
+    else:
+        got = match(step.shown, printed)
     assert not isinstance(got, str), (
         f"README line not printed by `{step.command}`:\n  {got}\nprinted:\n"
         + "\n".join(printed))
