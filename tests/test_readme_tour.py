@@ -121,10 +121,12 @@ def lines_match(shown: str, printed: str) -> bool:
     return all(_close(a, b) for a, b in zip(s_nums, p_nums, strict=True))
 
 
-# The lines of a region's report, by kind; `piece` lines carry their factor as group 1.
+# A command that prints a region says so in a line matching REGION; the region's report lines,
+# by kind (PIECE: one line per piece, of the factor in group 1).
+REGION = re.compile(r"\b[Rr]egion at level ")
+PIECE = re.compile(r"^\s*piece \((Q_lr|Q_ap)\): ")
 REGION_LINES = tuple(re.compile(p) for p in (
     r"^\s*Q_lr \[[^]]*\], Q_ap \[[^]]*\]$",
-    r"^\s*piece \((Q_lr|Q_ap)\): ",
     r"^\s*widened for the search: ",
     r"^\s*class probabilities over the region: ",
     r"^\s*WARNING: the best fit is worse than the stated noise allows ",
@@ -135,19 +137,17 @@ REGION_LINES = tuple(re.compile(p) for p in (
 
 
 def region_kind(line: str) -> str | None:
-    """Which line of a region's report `line` is (`piece` lines: per factor), else None."""
-    for i, pattern in enumerate(REGION_LINES):
-        if m := pattern.match(line):
-            return f"{i}{m.groups()}"
-    return None
+    """Which line of a region's report `line` is (a piece: with its factor), else None."""
+    if m := PIECE.match(line):
+        return f"piece {m.group(1)}"
+    return next((str(i) for i, pattern in enumerate(REGION_LINES) if pattern.match(line)), None)
 
 
 def collapse_pieces(lines: list[str]) -> list[str]:
     """`lines` with each run of one factor's `piece` lines kept as its first line."""
     out: list[str] = []
     for line in lines:
-        kind = region_kind(line)
-        if not (kind and kind.startswith("1") and out and region_kind(out[-1]) == kind):
+        if not (PIECE.match(line) and out and region_kind(out[-1]) == region_kind(line)):
             out.append(line)
     return out
 
@@ -232,7 +232,7 @@ def test_tour_command_prints_what_the_readme_shows(tour, index):
     step = STEPS[index]
     code, printed, stderr = tour[index]
     assert code == expected_exit(step), f"{step.command}: exit {code}\n{stderr}"
-    if any("egion at level" in line for line in printed):
+    if any(REGION.search(line) for line in printed):
         got = match(collapse_pieces(step.shown), collapse_pieces(printed), region_lines_match)
     else:
         got = match(step.shown, printed)
