@@ -2,8 +2,9 @@
 
 Member j of a grid is the multi-index `np.unravel_index(j, counts)` (first axis slowest);
 member j of a Sobol sweep is point j of the seeded scrambled sequence (`fast_forward`);
-member j of a Latin hypercube is row j of the seeded design. Every shard is therefore
-reproducible on its own, on any machine, in any order.
+member j of a Latin hypercube is row j of the seeded design; the members of shard s of a
+prior sweep are the draws of `numpy.random.default_rng([seed, s])` from the prior. Every
+shard is therefore reproducible on its own, on any machine, in any order.
 """
 
 from __future__ import annotations
@@ -103,6 +104,8 @@ def shard_members(spec: SweepSpec, index: int) -> tuple[Ensemble, np.ndarray, np
     if not 0 <= index < spec.n_shards:
         raise SpecError(f"{spec.source}: shard {index} outside 0..{spec.n_shards - 1}")
     start, stop = spec.shard_range(index)
+    if spec.sampling == "prior":
+        return prior_members(spec, index)
     points = axis_points(spec, start, stop)
     base = spec.base_set()
     size = stop - start
@@ -119,3 +122,19 @@ def shard_members(spec: SweepSpec, index: int) -> tuple[Ensemble, np.ndarray, np
         raise SpecError(f"{spec.source}: shard {index}: {exc}") from None
     ens.names = [f"m{j}" for j in ids]
     return ens, points, ids
+
+
+#: The drawn values a prior sweep's shard keeps per member (`posterior.prior.Prior.sample`).
+PRIOR_COLUMNS = ("fold_side", "fold_log_m", "fold_log_k", "grad_log_m", "grad_log_k",
+                 "seg_log_m", "seg_log_k", "Ps", "glottal_px", "noise_px", "start_ms")
+
+
+def prior_members(spec: SweepSpec, index: int) -> tuple[Ensemble, np.ndarray, np.ndarray]:
+    """Shard `index` of a prior sweep: (ensemble, drawn values (M, len(PRIOR_COLUMNS)),
+    member ids): the draws of `default_rng([seed, index])`, the same on any machine."""
+    start, stop = spec.shard_range(index)
+    ens, lat = spec.load_prior().ensemble(stop - start, np.random.default_rng(
+        [spec.seed, index]))
+    ids = np.arange(start, stop)
+    ens.names = [f"m{j}" for j in ids]
+    return ens, np.stack([lat[k] for k in PRIOR_COLUMNS], axis=1), ids

@@ -101,8 +101,14 @@ def analyze_shard(spec: SweepSpec, ens, points: np.ndarray, ids: np.ndarray, edg
     q = asymmetry_factors(ens)
     pred = _classifier().predict(q["Q_lr"], q["Q_ap"])
     table = {"member": ids.astype(np.int64)}
-    for a, axis in enumerate(spec.axes):
-        table[axis.name] = points[:, a]
+    if spec.sampling == "prior":
+        from .members import PRIOR_COLUMNS
+
+        names = list(PRIOR_COLUMNS)
+    else:
+        names = [axis.name for axis in spec.axes]
+    for a, name in enumerate(names):
+        table[name] = points[:, a]
     table.update({
         "Q_lr": q["Q_lr"], "Q_ap": q["Q_ap"], "Qm_lr": q["Qm_lr"], "Qk_lr": q["Qk_lr"],
         "Qm_ap": q["Qm_ap"], "Qk_ap": q["Qk_ap"],
@@ -126,13 +132,41 @@ def run_shard(spec: SweepSpec, index: int, threads: int | None = None) -> ShardR
     if initialized() is None:
         init("cpu", threads)
     ens, points, ids = shard_members(spec, index)
+    prior = spec.load_prior() if spec.sampling == "prior" else None
+    over = prior.camera.oversample if prior is not None else 1
     t0 = time.perf_counter()
     [(_, res)] = list(iter_chunks(ens, duration_ms=spec.duration_ms, dt_ms=spec.dt_ms,
-                                  fs_hz=spec.fs_hz, chunk_members=len(ens)))
+                                  fs_hz=spec.fs_hz * over, chunk_members=len(ens)))
     t1 = time.perf_counter()
-    table = analyze_shard(spec, ens, points, ids, res.edges, res.diverged)
+    table = analyze_shard(spec, ens, points, ids, res.edges[:, ::over], res.diverged)
+    if prior is not None:
+        table = _observe(spec, prior, index, points, res.edges, table)
     t2 = time.perf_counter()
     return ShardResult(index, table, t1 - t0, t2 - t1)
+
+
+def _observe(spec: SweepSpec, prior, index: int, points: np.ndarray, fine: np.ndarray,
+             table):
+    """A prior sweep's shard table with the camera observation's features of every member
+    (`posterior.observe`; camera noise from `default_rng([seed, index, 1])`), NaN for the
+    members that do not sustain."""
+    import pandas as pd
+
+    from ..posterior.observe import FEATURES, camera_frames, features
+    from .members import PRIOR_COLUMNS
+
+    cam = prior.camera
+    col = {k: points[:, i] for i, k in enumerate(PRIOR_COLUMNS)}
+    frames = camera_frames(np.where(np.isfinite(fine), fine, 0.0),
+                           spec.fs_hz * cam.oversample, cam, col["glottal_px"],
+                           col["noise_px"], col["start_ms"],
+                           np.random.default_rng([spec.seed, index, 1]))
+    ok = table["sustained"].to_numpy()
+    feats = np.full((len(table), len(FEATURES)), np.nan)
+    if ok.any():
+        with np.errstate(all="ignore"):
+            feats[ok] = features(frames[ok], cam.frame_rate_hz)
+    return pd.concat([table, pd.DataFrame(feats, columns=list(FEATURES))], axis=1)
 
 
 def check_folder(spec: SweepSpec, out: str | Path, resume: bool) -> None:

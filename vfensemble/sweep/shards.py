@@ -52,7 +52,13 @@ def shard_path(out: str | Path, index: int) -> Path:
 
 
 def shard_columns(spec: SweepSpec) -> list[str]:
-    """Columns of a shard, in order: member, the sweep's axes, then the features."""
+    """Columns of a shard, in order: member, the sweep's axes (a prior sweep: its drawn
+    values), then the features (a prior sweep: then the camera observation's features)."""
+    if spec.sampling == "prior":
+        from ..posterior.observe import FEATURES
+        from .members import PRIOR_COLUMNS
+
+        return ["member", *PRIOR_COLUMNS, *SHARD_COLUMNS[1:], *FEATURES]
     return ["member", *(a.name for a in spec.axes), *SHARD_COLUMNS[1:]]
 
 

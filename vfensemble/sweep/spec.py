@@ -9,9 +9,10 @@ duration_ms = 200.0         # simulated time per member
 dt_ms = 0.005               # RK4 step (default: simulate.DEFAULT_DT_MS)
 fs_hz = 2000.0              # output rate
 tail_ms = 100.0             # analysis window at the end of each run
-sampling = "grid"           # grid (Cartesian product) | sobol | lhs (scipy.stats.qmc)
-members = 4096              # sobol / lhs only
-seed = 2012                 # sobol / lhs scrambling
+sampling = "grid"           # grid (Cartesian product) | sobol | lhs (scipy.stats.qmc) | prior
+members = 4096              # sobol / lhs / prior only
+seed = 2012                 # sobol / lhs scrambling; prior: shard s draws from rng([seed, s])
+prior = "population"        # prior only: a prior TOML (vfensemble/data/priors), no axes
 shard_members = 256         # members per shard = one kernel launch
 
 [[axes]]
@@ -40,6 +41,13 @@ Special axis keys (beside every parameter key):
   g^(i/(n-1) - 1/2), so that dorsal/ventral = g and Q^m_ap = Q^k_ap = max(g, 1/g)
   (MODEL.md section 5, eq. 5.13) while the mean segment keeps its value.
 
+`sampling = "prior"` draws every member from a population prior (`posterior.prior`) with a
+seeded NumPy Generator per shard and takes no axes: each member's drawn latent values, its
+camera observation's summary features (`posterior.observe`) and the usual member columns
+go into the shard; duration_ms must hold the camera's frames (`Camera.simulate_ms`) and
+fs_hz is the camera's frame rate (the analysis' rate; the simulation runs at the camera's
+oversampled rate).
+
 Axes apply in the order listed (factors commute; an absolute axis replaces what earlier
 axes did to its selection).
 """
@@ -58,13 +66,13 @@ import numpy as np
 from ..errors import ParameterError, SpecError
 from ..params import FIELD_NAMES, FIELDS, ParameterSet, parse_key, resolve_base
 
-SAMPLINGS = ("grid", "sobol", "lhs")
+SAMPLINGS = ("grid", "sobol", "lhs", "prior")
 Q_KEYS = {"Q_L": 0, "Q_R": 1}
 AP_KEYS = {"ap": (0, 1), "ap_L": (0,), "ap_R": (1,)}
 # Fields the anterior/posterior gradient may scale: per-segment, positive or non-negative.
 AP_FIELDS = ("m", "k", "c", "kappa_s")
 TOP_KEYS = {"name", "base", "body", "aero", "duration_ms", "dt_ms", "fs_hz", "tail_ms",
-            "sampling", "members", "seed", "shard_members", "axes", "map"}
+            "sampling", "members", "seed", "shard_members", "axes", "map", "prior"}
 AXIS_KEYS = {"key", "name", "mode", "lo", "hi", "count", "values", "spacing", "fields"}
 MAP_KEYS = {"axes", "bins"}
 MAX_MEMBERS = 10**9
@@ -150,7 +158,16 @@ class SweepSpec:
     axes: tuple[Axis, ...]
     map_axes: tuple[str, ...] = ()
     map_bins: tuple[int, int] = (24, 24)
+    prior: str = ""  # sampling = "prior": the prior's name or TOML path
     source: str = field(default="", compare=False)
+
+    def load_prior(self):
+        """The `posterior.prior.Prior` of a prior sweep (SpecError otherwise)."""
+        from ..posterior.prior import load_prior
+
+        if self.sampling != "prior":
+            raise SpecError(f"{self.source}: sampling = {self.sampling!r} has no prior")
+        return load_prior(self.prior)
 
     @property
     def n_shards(self) -> int:
@@ -180,6 +197,8 @@ class SweepSpec:
 
         The [map] settings are left out: they change the pictures, not the members."""
         d = {k: v for k, v in self.to_dict().items() if k not in ("map_axes", "map_bins")}
+        if not d["prior"]:
+            d.pop("prior")  # specs without a prior keep the fingerprint they always had
         text = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -262,6 +281,9 @@ def spec_from_mapping(doc: dict[str, Any], where: str = "spec") -> SweepSpec:
     if seed < 0:
         raise SpecError(f"{where}: seed = {seed} must be >= 0")
     shard = _num(doc, "shard_members", where, 256, integer=True)
+    if sampling == "prior" or "prior" in doc:
+        return _prior_spec(doc, where, base_name, body, aero, duration, dt, fs, tail,
+                           sampling, seed, shard)
     raw_axes = doc.get("axes")
     if not isinstance(raw_axes, list) or not raw_axes:
         raise SpecError(f"{where}: axes: give at least one [[axes]] table")
@@ -300,6 +322,49 @@ def spec_from_mapping(doc: dict[str, Any], where: str = "spec") -> SweepSpec:
         duration_ms=duration, dt_ms=dt, fs_hz=fs, tail_ms=tail, sampling=sampling,
         members=members, seed=seed, shard_members=shard, axes=axes,
         map_axes=map_axes, map_bins=bins, source=where)
+
+
+def _prior_spec(doc: dict[str, Any], where: str, base_name: str, body: str, aero: str,
+                duration: float, dt: float, fs: float, tail: float, sampling: str, seed: int,
+                shard: int) -> SweepSpec:
+    """The checks of a `sampling = "prior"` spec (module docstring)."""
+    from ..posterior.prior import load_prior
+
+    if sampling != "prior":
+        raise SpecError(f"{where}: prior = {doc['prior']!r} needs sampling = 'prior'")
+    if "axes" in doc:
+        raise SpecError(f"{where}: axes: a prior sweep draws every parameter from its prior; "
+                        f"remove the [[axes]] tables")
+    name_p = doc.get("prior")
+    if not isinstance(name_p, str) or not name_p:
+        raise SpecError(f"{where}: prior = {name_p!r}: name a prior TOML (e.g. 'population')")
+    if base_name != "nominal" or body != "moving" or aero != "global":
+        raise SpecError(f"{where}: a prior sweep builds its members on the nominal set, body "
+                        f"moving, aero global (Appendix A's reading); remove base/body/aero")
+    prior = load_prior(name_p)
+    cam = prior.camera
+    if duration < cam.simulate_ms:
+        raise SpecError(f"{where}: duration_ms = {duration:g} is shorter than the camera "
+                        f"needs ({cam.simulate_ms:g} ms: the latest first frame at "
+                        f"{cam.start_ms[1]:g} ms and {cam.frames} frames)")
+    if fs != cam.frame_rate_hz:
+        raise SpecError(f"{where}: fs_hz = {fs:g} must be the camera's frame rate "
+                        f"({cam.frame_rate_hz:g} Hz, prior {prior.name})")
+    if "members" not in doc:
+        raise SpecError(f"{where}: members: sampling = 'prior' needs a member count")
+    members = _num(doc, "members", where, None, integer=True)
+    if members > MAX_MEMBERS:
+        raise SpecError(f"{where}: members = {members}, over the limit of {MAX_MEMBERS}")
+    name = doc.get("name", Path(where).stem)
+    if not isinstance(name, str) or not name:
+        raise SpecError(f"{where}: name = {name!r} must be a non-empty string")
+    shard = min(shard, members)
+    fine = int(round(duration * fs * cam.oversample / 1000.0))
+    _check_memory(3, fine, int(round(tail * fs / 1000.0)), shard, sampling, members, 0, where)
+    return SweepSpec(name=name, base="nominal", body="moving", aero="global",
+                     duration_ms=duration, dt_ms=dt, fs_hz=fs, tail_ms=tail,
+                     sampling="prior", members=members, seed=seed, shard_members=shard,
+                     axes=(), prior=name_p, source=where)
 
 
 def _row_bytes(n_axes: int) -> int:

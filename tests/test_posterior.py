@@ -1,0 +1,118 @@
+"""The posterior room: prior, camera and features, the numpy mixture, the public API and
+the prior sweep (vfensemble/posterior, sweep sampling = "prior")."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vfensemble.errors import SpecError
+from vfensemble.posterior.estimator import Mixture, credibility, hdr_threshold
+from vfensemble.posterior.observe import (
+    FEATURES,
+    camera_frames,
+    features,
+    mirror,
+    mirror_features,
+)
+from vfensemble.posterior.prior import load_prior
+
+
+def sines(f_hz: float = 173.0, n: int = 512, fs: float = 2000.0, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fs
+    amp = np.array([0.03, 0.05, 0.04, 0.035, 0.055, 0.045])
+    ph = rng.uniform(0, 0.5, 6)
+    x = amp * np.maximum(np.sin(2 * np.pi * f_hz * t[:, None] + ph), -0.2)
+    x[:, :3] *= -1.0  # left fold negative
+    return x
+
+
+def test_prior_draws_are_seeded_and_asymmetric_where_the_toml_says():
+    pr = load_prior("population")
+    a, la = pr.sample(2000, np.random.default_rng([1, 2]))
+    b, lb = pr.sample(2000, np.random.default_rng([1, 2]))
+    assert a.equals(b) and all(np.array_equal(la[k], lb[k]) for k in la)
+    # The large spread of the whole-fold scaling is drawn with probability p_large.
+    large = np.abs(la["fold_log_m"]) > 0.15
+    assert 0.2 < large.mean() < 0.45
+    lo, hi = pr.camera.glottal_px
+    assert la["glottal_px"].min() >= lo and la["glottal_px"].max() <= hi
+    assert la["start_ms"].min() >= pr.camera.start_ms[0]
+    # Levels around the 14 Appendix A sets: median Ps near their 0.0105.
+    assert 0.007 < np.median(a["Ps"]) < 0.015
+
+
+def test_prior_toml_errors_name_file_and_field(tmp_path):
+    from vfensemble.posterior.prior import PRIORS_DIR
+
+    text = (PRIORS_DIR / "population.toml").read_text().replace("widen = 1.25", "widen = -1")
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(SpecError, match=r"bad.toml: \[levels\] widen = -1"):
+        load_prior(str(p))
+    with pytest.raises(SpecError, match="no shipped prior"):
+        load_prior("nonexistent")
+
+
+def test_camera_quantizes_to_the_pixel_and_starts_where_drawn():
+    pr = load_prior()
+    cam = pr.camera
+    fs = cam.frame_rate_hz * cam.oversample
+    n_fine = int(cam.simulate_ms * fs / 1000)
+    fine = np.tile(np.arange(n_fine, dtype=float)[None, :, None], (2, 1, 6)) * 1e-4
+    px = np.array([256.0, 200.0])
+    frames = camera_frames(fine, fs, cam, px, np.zeros(2), np.array([20.0, 30.1]),
+                           np.random.default_rng(0))
+    assert frames.shape == (2, cam.frames, 6)
+    cm = cam.glottal_length_cm / px
+    assert np.allclose(frames / cm[:, None, None], np.rint(frames / cm[:, None, None]))
+    # First frame at 20 ms (sample 200 of 10 kHz) and 30.1 ms (sample 301), within a pixel.
+    assert abs(frames[0, 0, 0] - 200e-4) <= cm[0] / 2 + 1e-12
+    assert abs(frames[1, 0, 0] - 301e-4) <= cm[1] / 2 + 1e-12
+
+
+def test_features_read_f0_and_mirror_exactly():
+    x = sines()
+    f = features(x[None], 2000.0)
+    assert f.shape == (1, len(FEATURES))
+    assert np.exp(f[0, FEATURES.index("log_f0")]) == pytest.approx(173.0, rel=2e-3)
+    g = features(mirror(x)[None], 2000.0)
+    assert np.allclose(mirror_features(f), g, atol=1e-9)
+    # A flat waveform has no first harmonic: its row is NaN.
+    assert np.isnan(features(np.zeros((1, 512, 6)), 2000.0)).all()
+
+
+def one_gaussian(mu=(-2.3, -1.2), sd=(0.4, 0.2), rho=0.5) -> Mixture:
+    chol = np.array([[sd[0], 0.0], [rho * sd[1], np.sqrt(1 - rho ** 2) * sd[1]]])
+    return Mixture(np.array([[0.3, 0.7]]), np.array([[mu, (mu[0] + 1.0, mu[1] - 0.5)]]),
+                   np.array([[chol, chol * 0.5]]), 0.005)
+
+
+def test_mixture_samples_follow_its_density():
+    mix = one_gaussian()
+    rng = np.random.default_rng(3)
+    q = mix.sample(40000, rng)
+    assert (q > 1.0 - mix.eps).all()
+    # The fraction of draws in a box equals the density's integral over it (grid sum in t).
+    t = np.log(q[0] - 1 + mix.eps)
+    box = (t[:, 0] < -2.0) & (t[:, 1] > -1.5)
+    g0, g1 = np.linspace(-8, -2.0, 300), np.linspace(-1.5, 4, 300)
+    tt = np.stack(np.meshgrid(g0, g1, indexing="ij"), -1).reshape(1, -1, 2)
+    mass = np.exp(mix.log_density_t(tt)).sum() * (g0[1] - g0[0]) * (g1[1] - g1[0])
+    assert box.mean() == pytest.approx(mass, abs=0.01)
+
+
+def test_hdr_credibility_of_draws_is_uniform():
+    """Draws of the mixture itself are covered by its level-a HDR a of the time: the HDR
+    code (density on the plane, thresholds from draws) is calibrated by construction."""
+    mix = one_gaussian()
+    rng = np.random.default_rng(5)
+    q = mix.sample(4000, rng)
+    ld = mix.log_density_q(q)
+    truths = mix.sample(2000, rng)
+    ld_truth = mix.log_density_q(truths)[0]  # (2000,)
+    cred = credibility(np.broadcast_to(ld[0], (ld_truth.size, ld.shape[1])), ld_truth)
+    for a in (0.5, 0.8, 0.95):
+        assert (cred < a).mean() == pytest.approx(a, abs=0.03)
+    assert hdr_threshold(ld, 0.5)[0] > hdr_threshold(ld, 0.95)[0]
