@@ -1,4 +1,4 @@
-"""The thesis' claim against a model without the body (issue 15 section 4).
+"""The thesis' claim against a model without the body.
 
 Wei (2012) concludes that the seven-mass model matches the recordings "while outperforming an
 existing model that neglects the mass and stiffness of the vocal fold body tissue" (the

@@ -1,4 +1,4 @@
-"""First-compile time of the kernels against n, and their speeds (issue 13, §2 and §3).
+"""First-compile time of the kernels against n, and their speeds.
 
 For each n: the wall time of the first call (compile + a 10-step launch) of the unrolled
 kernel (n <= UNROLL_MAX_N) in its two forms, SIMD lanes ("lanes", the default for

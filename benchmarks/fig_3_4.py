@@ -1,4 +1,4 @@
-"""Which reading of the thesis reproduces its Fig. 3.4? (issue 15 section 1)
+"""Which reading of the thesis reproduces its Fig. 3.4?
 
 Fig. 3.4 plots the nominal set (thesis eq. 3.10) over 30 ms from the thesis' initial condition
 (every cover mass at 0.1 cm, the body at 0, at rest): one fold, per segment the lower and
@@ -8,11 +8,11 @@ medial between -0.05 and 0.2 cm, dorsal between 0 and 0.15 cm, the body between 
 0.32 cm.
 
 Candidate readings, every combination of:
-- aero: `global` (MODEL.md default) or `segment` (thesis eqs. 3.6-3.8 per segment);
+- aero: `global` (docs/model.md default) or `segment` (thesis eqs. 3.6-3.8 per segment);
 - ζ2 (body damping ratio): 0.2 (the printed b_B = 0.0283) or 0.4 (eq. 4.4 as printed);
 - cover damping: the printed b (ζ ≈ 0.4, no switch) or ζ_open 0.4 / ζ_closed 0.8 in contact
   (the switch of eqs. 4.2-4.4 with Appendix A's typical closed value);
-- positions plotted: the displacements x (MODEL.md's state) or absolute positions, covers at
+- positions plotted: the displacements x (docs/model.md's state) or absolute positions, covers at
   x + d (their rest distance from the glottal axis) and the body at x_B + D_B.
 
 D_B is no quantity of the model: the thesis gives the body no rest position. The absolute

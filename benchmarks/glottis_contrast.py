@@ -1,5 +1,5 @@
 """The temporal contrast of what each segmenter finds (`vfensemble.hsv.extract.
-temporal_contrast`, the "nothing glottis-like" rule of issue 12 section 4) on the shipped
+temporal_contrast`, the "nothing glottis-like" rule) on the shipped
 clips and on made-up videos without a glottis: a static tissue texture with sensor noise,
 and the same texture with a moving highlight. Writes benchmarks/results/glottis_contrast.json.
 

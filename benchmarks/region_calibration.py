@@ -1,4 +1,4 @@
-"""Calibration of the region (issue 11 sections 2 and 5): `tune` with its region on every
+"""Calibration of the region: `tune` with its region on every
 calibration twin (vfensemble/data/synthetic/calibration: sets not in the thesis, two per
 class, made at the tuning model's own RK4 step, 1 px noise), each from the nominal set, as
 the CLI's default `tune` with its region runs (the data-driven start, then the global search).

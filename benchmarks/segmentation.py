@@ -1,4 +1,4 @@
-"""Benchmark of the glottis segmenters on the BAGLS development split (issue 12 section 1).
+"""Benchmark of the glottis segmenters on the BAGLS development split.
 
     python benchmarks/segmentation.py --data /path/to/bagls_dev \
         [--segmenters classical,network] [--json benchmarks/results/segmentation.json] \

@@ -1,4 +1,4 @@
-"""Cost of slicing kernel launches for Ctrl-C (issue 13, section 3): sliced against one launch.
+"""Cost of slicing kernel launches for Ctrl-C: sliced against one launch.
 
 `run_chunk` launches the kernel in slices of about `SLICE_S` wall seconds so that Ctrl-C acts
 within about that time. This times the same members with the default slicing and with a

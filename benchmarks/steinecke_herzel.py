@@ -1,4 +1,4 @@
-"""Regime map of the asymmetric two-mass model over (Q, Ps) (issue 15 section 2).
+"""Regime map of the asymmetric two-mass model over (Q, Ps).
 
 Steinecke & Herzel (1995) map the regimes of their model over the asymmetry Q of the right
 fold (eq. 2.18) and the subglottal pressure: 1:1 locking for mild asymmetry, other regimes

@@ -1,4 +1,4 @@
-"""Benchmark of `tune` (issue 5 section 5): wall time and members evaluated per subject for
+"""Benchmark of `tune`: wall time and members evaluated per subject for
 the thesis stages and for the global search, on the synthetic twins (256 ms at 2000 fps),
 each from the nominal set. Not a test: timings on a shared machine are noisy.
 

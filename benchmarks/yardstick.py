@@ -1,4 +1,4 @@
-"""The Taichi kernel against the plain C yardstick, side by side in one run (issue 13).
+"""The Taichi kernel against the plain C yardstick, side by side in one run.
 
 Builds ../shared/yardstick/vf_ens.c (gcc -O3 -march=native -fopenmp) into the user cache,
 checks that both integrators agree (edges within 1e-12 cm on the first 8 members over the

@@ -1,4 +1,4 @@
-"""Alignment (MODEL.md section 3): known fractional delays of either sign."""
+"""Alignment (docs/model.md §3): known fractional delays of either sign."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Short-clip f0 (issue 3 section 1): 30 samples at 4000 Hz, 1.5 to 3 cycles, within 2 %."""
+"""Short-clip f0: 30 samples at 4000 Hz, 1.5 to 3 cycles, within 2 %."""
 
 import numpy as np
 

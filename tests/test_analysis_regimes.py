@@ -1,4 +1,4 @@
-"""Vibration regimes: synthetic members and model runs (issue 3 sections 4 and 6)."""
+"""Vibration regimes: synthetic members and model runs."""
 
 import numpy as np
 import pytest
@@ -79,7 +79,7 @@ def model_runs():
 
 def test_model_regimes(model_runs):
     assert model_runs["seg"] == ("periodic", "1:1")
-    assert model_runs["global"][0] == "irregular"  # MODEL.md: aero = global is irregular
+    assert model_runs["global"][0] == "irregular"  # docs/model.md §6: aero = global is irregular
     assert model_runs["below_onset"][0] == "damped"
     assert model_runs["unstable"][0] == "diverged"
     assert model_runs["two_mass_q1"] == ("periodic", "1:1")
@@ -93,7 +93,7 @@ def test_two_mass_sweep_leaves_periodic_at_small_q_raised_ps(model_runs):
 
 
 def test_two_mass_unlocked_folds_at_q03_ps0015():
-    """Q = 0.3, Ps = 0.015: the folds unlock (MODEL reading, issue 3). The two-mass-c-g model
+    """Q = 0.3, Ps = 0.015: the folds unlock (docs/model.md reading). The two-mass-c-g model
     needs ~0.5 s to leave its start transient there (at 280 ms it still looks locked), so
     this run is 1 s long and the regime is judged on its last 256 ms."""
     pytest.importorskip("taichi")
@@ -107,8 +107,7 @@ def test_two_mass_unlocked_folds_at_q03_ps0015():
     assert 1.9 < reg.f_left_hz[0] / reg.f_right_hz[0] < 2.2
 
 
-# --- Measurement noise, short windows and the one `sustained` rule (issue 12 section 3,
-# issue 11 section 4, issue 14 section 1).
+# --- Measurement noise, short windows and the one `sustained` rule.
 
 PX_CM = 1.2 / 256  # the twins' pixel (twins.pixel_cm())
 PERIODIC_TWINS = ("H1", "H3", "P1", "N2", "N3", "U2", "U4")

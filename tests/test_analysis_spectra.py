@@ -1,4 +1,4 @@
-"""Interpolated FFT (MODEL.md section 3, thesis eqs. 5.1-5.4) on tones at off-bin frequencies."""
+"""Interpolated FFT (docs/model.md, eqs. 5.1-5.4) on tones at off-bin frequencies."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Asymmetry factors (MODEL.md section 5, thesis eqs. 5.11-5.14) against thesis Table 5.1."""
+"""Asymmetry factors (docs/model.md, eqs. 5.11-5.14) against thesis Table 5.1."""
 
 from __future__ import annotations
 

@@ -37,7 +37,7 @@ def test_default_training_set_is_the_14_subjects(clf):
 
 
 def test_thesis_layout_of_the_plane(clf):
-    # MODEL.md section 5: healthy near (1, 1); paralysis right of it (large l/r, normal
+    # docs/model.md §5: healthy near (1, 1); paralysis right of it (large l/r, normal
     # a/p); nodules above it (large a/p, little l/r); polyps above Q_lr = Q_ap's healthy
     # corner and right of the nodules.
     pts = {(1.0, 1.0): "healthy", (1.4, 1.02): "paralysis", (1.6, 1.05): "paralysis",

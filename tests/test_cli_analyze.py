@@ -1,4 +1,4 @@
-"""`vfensemble analyze` and the waveform reader's validation (issue 3 section 5)."""
+"""`vfensemble analyze` and the waveform reader's validation."""
 
 import json
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""`vfensemble extract` (issue 4 section 4): outputs, recording, and bad input giving one
+"""`vfensemble extract`: outputs, recording, and bad input giving one
 line on stderr, exit 2 and nothing written."""
 
 import json

@@ -1,4 +1,4 @@
-"""The CLI speaks one language (issue 10 section 4): flags render as flags, choices list
+"""The CLI speaks one language: flags render as flags, choices list
 their values, defaults are values, every --out states the one default rule."""
 
 from __future__ import annotations

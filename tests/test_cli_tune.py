@@ -1,4 +1,4 @@
-"""`vfensemble tune` (issue 5 sections 1, 4 and 6): outputs, recording, BAGLS clip, bad input."""
+"""`vfensemble tune`: outputs, recording, BAGLS clip, bad input."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The fixed-body twins and the body-vs-fixed benchmark (issue 15 section 4)."""
+"""The fixed-body twins and the body-vs-fixed benchmark."""
 
 from __future__ import annotations
 

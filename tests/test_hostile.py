@@ -1,4 +1,4 @@
-"""A corpus of hostile inputs across every command (issue 14): each is refused with exit code
+"""A corpus of hostile inputs across every command: each is refused with exit code
 2, exactly one `error:` line on stderr naming the file, option or value, nothing on stdout,
 and no output left behind (an existing output folder is untouched).
 

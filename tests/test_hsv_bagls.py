@@ -1,5 +1,5 @@
 """The five shipped BAGLS clips (datasets/bagls/README.md): segmentation against the clip0
-mask, and the extracted waveforms on every clip (issue 4 section 5)."""
+mask, and the extracted waveforms on every clip."""
 
 from pathlib import Path
 

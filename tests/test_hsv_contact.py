@@ -1,7 +1,7 @@
-"""Contact position from the image (issue 12 section 2): a rendered video of an asymmetric twin
+"""Contact position from the image: a rendered video of an asymmetric twin
 (Wei 2012 subject U1, unilateral paralysis) whose folds meet off the axis; the closed-phase
 edges that `extract` measures must lie within one pixel of the model's contact position
-(e^R - e^L)/2 (MODEL.md section 2)."""
+(e^R - e^L)/2 (docs/model.md §2)."""
 
 import numpy as np
 import pytest
@@ -37,9 +37,9 @@ def profiles(edges_px: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def render(edges: np.ndarray, seed: int = 0) -> np.ndarray:
-    """Grey frames: tissue 170, the open glottis 25, and where the folds touch (less than a
-    pixel apart) a dark contact line (depth 80, 1 px wide) at their meeting point; rendered
-    at 4x and area-averaged, with noise of 2 grey levels rms."""
+    """Grey frames: tissue at grey level 170, the open glottis at 25, and where the folds
+    touch (less than a pixel apart) a dark contact line (depth 80, 1 px wide) at their
+    meeting point; rendered at 4x and area-averaged, with noise of 2 grey levels rms."""
     rng = np.random.default_rng(seed)
     h, w = SHAPE[0] * SUPER, SHAPE[1] * SUPER
     # Sub-sample centres in image coordinates, where pixel j spans j - 0.5 to j + 0.5.

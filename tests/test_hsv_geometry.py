@@ -1,5 +1,5 @@
 """Glottal axis and edge displacements on synthetic glottis masks drawn with a known axis,
-known edge positions and known orientation (issue 4 section 5; MODEL.md section 2)."""
+known edge positions and known orientation (docs/model.md §2)."""
 
 import numpy as np
 import pytest

@@ -1,5 +1,5 @@
-"""The default glottis segmenter on shipped BAGLS frames with expert masks (issue 12 section 1;
-datasets/bagls_subset/README.md: four recordings the network was not trained on): Dice above
+"""The default glottis segmenter on shipped BAGLS frames with expert masks
+(datasets/bagls_subset/README.md: four recordings the network was not trained on): Dice above
 a floor measured with margin, closed frames predicted empty, determinism."""
 
 from pathlib import Path

@@ -1,5 +1,5 @@
 """Reading videos, image folders and arrays, the capture rate, masks, and the classical
-segmentation on synthetic frames (issue 4 sections 1 and 2)."""
+segmentation on synthetic frames."""
 
 import json
 

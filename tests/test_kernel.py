@@ -112,7 +112,7 @@ def test_fourth_order_on_a_smooth_case():
 
 
 def test_first_order_through_contact_and_pressure_switches():
-    """MODEL.md: through the switches fixed-step RK4 is only first order (measured ~1-2)."""
+    """docs/model.md §6: through the switches fixed-step RK4 is only first order (measured ~1-2)."""
     ps = nominal()
     y0 = initial_state(Ensemble.from_sets([ps]))[0]
     dts = np.array([0.04, 0.02, 0.01])

@@ -1,5 +1,5 @@
-"""The one-mass model of Flanagan & Landgraf (1968) against its onset condition (issue 15
-section 3; vfensemble/one_mass.py)."""
+"""The one-mass model of Flanagan & Landgraf (1968) against its onset condition
+(vfensemble/one_mass.py)."""
 
 from __future__ import annotations
 

@@ -36,7 +36,7 @@ def test_nominal_matches_thesis_eq_3_10():
     np.testing.assert_allclose(ps.kappa[:, 1], 0.0058)
     np.testing.assert_allclose(ps.d[1, 0], [0.0045, 0.018, 0.032])
     np.testing.assert_allclose(ps.d[0, 1], [0.00447, 0.0179, 0.0313])
-    # ζ implied by the printed b: 0.4 for the cover, 0.2 for the body (MODEL.md)
+    # ζ implied by the printed b: 0.4 for the cover, 0.2 for the body (docs/model.md, eq. 3.10)
     np.testing.assert_allclose(ps.zeta_open[:, 0], 0.4, atol=0.002)
     np.testing.assert_allclose(ps.zeta_body, 0.2, atol=0.001)
     assert ps.Ps == 0.008

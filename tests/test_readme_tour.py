@@ -1,5 +1,5 @@
 """The README's tour is true: every `$ vfensemble ...` command it shows runs on the shipped
-data and prints the lines the README shows (issue 10 section 3).
+data and prints the lines the README shows.
 
 A tour block is a fenced code block whose first line starts with `$ `. Each command's shown
 output must appear in what it prints, in order: consecutive lines stay consecutive, a line

@@ -1,4 +1,4 @@
-"""Damaged and contested sweep folders (issue 14 section 5): every shard is verified against
+"""Damaged and contested sweep folders: every shard is verified against
 the spec before use. `sweep --resume` names each damaged shard and recomputes it (the table
 then equals an uninterrupted run's); `map` refuses it in one line naming the file and the
 command that repairs it. A folder has one writer (a lock naming its pid and host); a sweep

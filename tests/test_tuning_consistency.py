@@ -1,4 +1,4 @@
-"""One computation for the search and the report (issue 5 sections 1 and 4): a member's error
+"""One computation for the search and the report: a member's error
 variables do not depend on the batch it was evaluated in, the report's final numbers are the
 search's numbers for the same set, and `reached_tolerances` follows the printed numbers."""
 
@@ -71,7 +71,7 @@ def test_h1_final_numbers_are_the_thesis_error_variables_and_decide_the_toleranc
     fine = res.report["stages"][-1]
     for key in KEYS:
         assert final[key] == pytest.approx(fine[key], rel=1e-9), key
-    # analysis.error_variables (MODEL.md section 4, 512-point FFT) on that member alone.
+    # analysis.error_variables (docs/model.md §4, 512-point FFT) on that member alone.
     obj = res.final_objective
     sim = simulate([res.best], duration_ms=obj.lengths.sim_ms, fs_hz=obj.fs)
     tv = error_variables(obj.exp, sim.edges[0, obj.skip:], obj.fs, n_fft=512,

@@ -1,8 +1,8 @@
-"""Global search (issue 5 section 3): the hand-over from the thesis stages, the search
+"""Global search: the hand-over from the thesis stages, the search
 space, determinism, restarts and the portfolio of starts.
 
 Measured, not asserted (README, "Tuning"): the tuned Q_lr of the polyp and paralysis twins
-is not within 0.05 of the generating sets' for every seed; issue 5 stays open on it.
+is not within 0.05 of the generating sets' for every seed; that question stays open.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""What the twins can and cannot tell (issue 5 section 4): parameter sets found by `tune`
+"""What the twins can and cannot tell: parameter sets found by `tune`
 that fit a twin as well as the set that made it, at a Q_lr far from it
 (`vfensemble/data/synthetic/lookalikes/`, README there).
 

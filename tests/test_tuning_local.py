@@ -1,5 +1,5 @@
-"""The least-squares form of the objective and the Levenberg-Marquardt polish (issue 5
-section 3), and the alignment the objective uses for subharmonic waveforms."""
+"""The least-squares form of the objective and the Levenberg-Marquardt polish, and the
+alignment the objective uses for subharmonic waveforms."""
 
 from __future__ import annotations
 

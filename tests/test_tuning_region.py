@@ -1,4 +1,4 @@
-"""The region of the (Q_lr, Q_ap) plane a waveform allows (issue 11 sections 1 and 2):
+"""The region of the (Q_lr, Q_ap) plane a waveform allows:
 profile likelihood on the calibration twins (made at the tuning model's own RK4 step, so
 only the camera separates them from the model), the pieces of a multimodal profile, and
 bad input. Budgets are small (m and k only, 4-6 LM iterations); benchmarks/

@@ -1,4 +1,4 @@
-"""Thesis stages on the H1 twin (issue 5 sections 2 and 4) and the twins' camera model."""
+"""Thesis stages on the H1 twin and the twins' camera model."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def h1_tuned():
 
 def test_h1_twin_from_nominal_meets_the_thesis_tolerances(h1_tuned):
     f = h1_tuned.report["final"]
-    # The thesis reached 0.220 Hz, 0.0099 cm, 0.0089 cm on its H1 data (MODEL.md section 4).
+    # The thesis reached 0.220 Hz, 0.0099 cm, 0.0089 cm on its H1 data (docs/model.md §4).
     assert abs(f["f_err_hz"]) <= 1.0
     assert f["h_err_max_cm"] <= 0.01
     assert f["A_err_max_cm"] <= 0.01

@@ -1,5 +1,5 @@
 """Choose the network segmenter's inference rules on the fitting part of the BAGLS
-development split (issue 12 section 1), never on `vfensemble.hsv.devset.HOLDOUT_IDS`, unless
+development split, never on `vfensemble.hsv.devset.HOLDOUT_IDS`, unless
 `--include-holdout` is given (for a network trained on all recordings: the final fit, which
 has no held-out score of its own).
 

@@ -1,5 +1,5 @@
-"""Train the glottis U-Net shipped as `vfensemble/hsv/models/glottis_unet.onnx` (issue 12
-section 1). Needs the training extra: `pip install -e ".[train]"` (PyTorch, CPU is enough).
+"""Train the glottis U-Net shipped as `vfensemble/hsv/models/glottis_unet.onnx`.
+Needs the training extra: `pip install -e ".[train]"` (PyTorch, CPU is enough).
 
     python tools/train_segmenter.py --data /path/to/bagls_dev --out glottis_unet.onnx \
         [--init earlier.onnx|earlier.pt]

@@ -1,4 +1,4 @@
-"""Asymmetry factors of the (Q_lr, Q_ap) plane (MODEL.md section 5, thesis eqs. 5.11-5.14).
+"""Asymmetry factors of the (Q_lr, Q_ap) plane (docs/model.md, eqs. 5.11-5.14).
 
 Computed on absolute cover masses m and body-cover stiffnesses k, indexed
 [..., fold α, layer β, segment i] (fold 0 left, 1 right; segment 0 ventral):

@@ -1,4 +1,4 @@
-"""The classifier of the asymmetry plane (MODEL.md section 5, thesis section 5.3).
+"""The classifier of the asymmetry plane (docs/model.md §5, thesis section 5.3).
 
 Points are (Q_lr, Q_ap) of eqs. 5.11-5.14. The default training set is the 14 thesis
 subjects (Appendix A, errata applied) labeled by subjects.csv's `group`: healthy, nodule,

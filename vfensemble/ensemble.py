@@ -163,7 +163,7 @@ class Ensemble:
     def from_factors(cls, df, *, collision: CollisionReading = "k",
                      body_damping: BodyDamping = "nominal", aero: Aero = "global",
                      where: str = "factors") -> Ensemble:
-        """Vectorized reading of subjects.csv-style rows (MODEL.md, Tuned parameter sets).
+        """Vectorized reading of subjects.csv-style rows (docs/model.md §1, Appendix A).
 
         Columns: m_{L,R}_{1..3}, k_*, kappa_s_*, kappa_{L,R}_{1..4} (factors on nominal,
         shared by both layers), c (× nominal k of the layer, or × 3k), d_{L,R}_{lo,up}_{1..3}

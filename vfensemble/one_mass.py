@@ -47,7 +47,7 @@ import numpy as np
 
 from .errors import ParameterError
 
-RHO = 1.14e-3  # g/cm³, air (MODEL.md eq. 2.14)
+RHO = 1.14e-3  # g/cm³, air (docs/model.md, eq. 2.14)
 K_ENTRY = 1.37
 LEAK_CM2 = 1e-3  # regularizes the flow at closure (_rhs)
 

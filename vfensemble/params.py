@@ -1,4 +1,4 @@
-"""Parameter sets of the segmented body-cover family (MODEL.md section 1).
+"""Parameter sets of the segmented body-cover family (docs/model.md §1).
 
 A `ParameterSet` holds absolute values per fold (0 = left, 1 = right) × layer (0 = lower,
 1 = upper) × segment (0 = ventral/anterior ... n-1 = dorsal/posterior), in g, cm, ms.
@@ -363,7 +363,7 @@ def two_mass(q: float = 1.0, Ps: float = 0.008, aero: Aero = "global", *,
              collision: Literal["paper", "c-g"] = "paper") -> ParameterSet:
     """Asymmetric two-mass model of Steinecke & Herzel (1995, JASA 97:1874), n = 1, body fixed.
 
-    Their equations, term by term in the family's form (MODEL.md section 1):
+    Their equations, term by term in the family's form (docs/model.md §1):
     - masses m1 0.125 g, m2 0.025 g; springs k1 0.08, k2 0.008 g/ms^2 to the (fixed) body;
       coupling k_c 0.025 g/ms^2 (our κ_s); no longitudinal chain;
     - damping r1 = r2 = 0.02 g/ms, constant, no change during contact (stored as the
@@ -490,7 +490,7 @@ def subject(subject_id: str, *, errata: bool = True, collision: CollisionReading
             path: str | Path = SUBJECTS_CSV) -> ParameterSet:
     """A tuned subject of thesis Appendix A (H1-H4, P1-P2, N1-N4, U1-U4).
 
-    Reading (MODEL.md, Tuned parameter sets): mass and k factors of segment i apply to both
+    Reading (docs/model.md §1, Appendix A): mass and k factors of segment i apply to both
     layers on the nominal values; κ_s, κ factors on nominal; d and Ps absolute; c is
     (value) × nominal k of the layer (`collision="k"`, eq. 5.7) or (value) × 3k
     (`collision="3k"`, factor on nominal c); ζ_open/ζ_closed as tabulated; m_B, k_B nominal;

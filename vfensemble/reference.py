@@ -1,4 +1,4 @@
-"""An independent plain-numpy implementation of the body-cover equations (MODEL.md section 1).
+"""An independent plain-numpy implementation of the body-cover equations (docs/model.md §1).
 
 Clarity over speed: the same right-hand side as the Taichi kernel, written on (fold, layer,
 segment) arrays, for tests (Taichi vs numpy RK4, vs scipy solve_ivp) and for the scipy
@@ -16,7 +16,7 @@ RHO_AIR = 1.14e-3  # g/cm^3 (thesis eq. 2.14)
 
 
 def _pressure(a_lo: float, a_up: float, ps: float) -> float:
-    """Thesis eqs. 3.6-3.8, the four cases of MODEL.md."""
+    """The four pressure cases of docs/model.md, eqs. 3.6-3.8."""
     if a_lo <= 0.0:
         return 0.0  # lower layer closed
     if a_up <= 0.0:
@@ -92,7 +92,7 @@ class Reference:
         return np.concatenate([dpos.ravel(), dvel.ravel()])
 
     def observe(self, y: np.ndarray) -> np.ndarray:
-        """The 2n camera signals of MODEL.md section 2: left segments, then right."""
+        """The 2n camera signals of docs/model.md §2: left segments, then right."""
         x, _, _, _ = self.unpack(y)
         e = (x + self.ps.d).min(axis=1)  # (fold, segment): edge nearest the axis
         open_ = e[0] + e[1] > 0.0

@@ -3,7 +3,7 @@
 A table with `time_ms` and one column per fold and segment: for the seven-mass model
 (n = 3) `left_ventral, left_medial, left_dorsal, right_ventral, right_medial, right_dorsal`;
 for other n `left_seg1..left_segN, right_seg1..right_segN`. Values are signed lateral edge
-positions (MODEL.md section 2: right fold positive), in cm or px, written as CSV and/or
+positions (docs/model.md §2: right fold positive), in cm or px, written as CSV and/or
 Parquet, with an optional JSON sidecar `{"fs_hz", "units", "source", ...}`.
 """
 
@@ -165,7 +165,7 @@ def read_waveform(path: str | Path, min_cycles: float = 2.0, *,
     """Read and validate a waveform file (`.csv` or `.parquet`, plus an optional `.json`
     sidecar beside it with `fs_hz`, `units` (cm, mm or px) and `source`).
 
-    Validation (issue 3 section 5), each failure a `WaveformError` naming file, column and
+    Validation, each failure a `WaveformError` naming file, column and
     row (rows count data rows from 1, the header excluded): missing or unknown columns,
     non-numeric, NaN or infinite values, non-monotonic or uneven time (relative tolerance
     1e-4 on the step), a sidecar `fs_hz` that disagrees with the time column, a constant

@@ -1,4 +1,4 @@
-"""Analysis of edge waveforms: spectra, alignment, cycles, regimes (MODEL.md sections 3-4).
+"""Analysis of edge waveforms: spectra, alignment, cycles, regimes (docs/model.md §3-4).
 
 Plain functions over numpy arrays shaped (..., samples, channels) or (members, samples,
 channels); `analyze` runs the whole feature table on one Waveform.

@@ -1,8 +1,8 @@
-"""Alignment of a model waveform set to an experimental one (MODEL.md section 3, thesis 5.2).
+"""Alignment of a model waveform set to an experimental one (docs/model.md §3, thesis section 5.2).
 
 Unbiased cross-correlation R(τ) = 1/count(τ) Σ_n x_e(n) x_m(n+τ) (count = N − |τ| for equal
 lengths), of the mean-removed signals, summed over all channels so that one delay serves
-every channel and the left/right phase is kept [choice, MODEL.md]. The delay is the first
+every channel and the left/right phase is kept [choice, docs/model.md §3]. The delay is the first
 peak of R, refined by the parabola τ* = τ_p − ½ (R_r − R_l)/(R_r − 2R_p + R_l). Delays of
 either sign: "first" means the significant local maximum nearest to τ = 0 (within
 `peak_fraction` of the range of R from its maximum), which for periodic signals picks the
@@ -14,7 +14,7 @@ Everything is vectorized: `exp` is (samples, channels) and `model` (..., samples
 one delay per leading index. By default the aligned pairs of a batch share one length (the
 smallest common window); with `own_window=True` each member keeps all of its own common
 samples, so that a member's numbers do not depend on which other members share its batch
-(the tuning objective, issue 5).
+(the tuning objective).
 """
 
 from __future__ import annotations
@@ -157,7 +157,7 @@ def shift_signal(x: np.ndarray, positions: np.ndarray) -> np.ndarray:
 
 def align(exp: np.ndarray, model: np.ndarray, fs_hz: float, max_lag: int | None = None,
           peak_fraction: float = 0.2, own_window: bool = False) -> Alignment:
-    """Delay of `model` against `exp` and the aligned pair (MODEL.md section 3).
+    """Delay of `model` against `exp` and the aligned pair (docs/model.md §3).
 
     `exp` (Ne, C), `model` (..., Nm, C); `max_lag` (samples, default min(Ne, Nm)//4) bounds
     |τ|. The aligned pair keeps the L samples where both exist with full interpolation

@@ -1,5 +1,5 @@
 """The thesis' error variables between an experimental and a model waveform set
-(MODEL.md section 4, thesis chapter 4), after alignment (MODEL.md section 3).
+(docs/model.md §4, thesis chapter 4), after alignment (docs/model.md §3).
 
 Over the channels (α, i) (six for the seven-mass model):
 
@@ -51,7 +51,7 @@ def error_variables(exp: Waveform | np.ndarray, model: Waveform | np.ndarray,
                     fs_hz: float | None = None, *, n_fft: int | None = None,
                     window: str = "rect", fmin_hz: float = 50.0, max_lag: int | None = None,
                     aligned: bool = True, peak_fraction: float = 0.2) -> dict[str, Any]:
-    """f̃ (Hz), h̃ and Ã per channel (the waveform's units) of MODEL.md section 4.
+    """f̃ (Hz), h̃ and Ã per channel (the waveform's units) of docs/model.md §4.
 
     `exp` is (samples, channels) or a Waveform; `model` (samples, channels), (members,
     samples, channels) or a Waveform, at the same sampling rate. With `aligned` the model is

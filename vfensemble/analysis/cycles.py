@@ -1,7 +1,7 @@
-"""Cycle segmentation and per-cycle metrics of a waveform set (issue 3 section 3).
+"""Cycle segmentation and per-cycle metrics of a waveform set.
 
 Signals are (samples, channels) with the project's channel order (left fold first, then
-right, each ventral..dorsal; MODEL.md section 2: right fold positive, left negative). For
+right, each ventral..dorsal; docs/model.md §2: right fold positive, left negative). For
 segment i the glottal gap is g_i = y^R_i − y^L_i (zero when the two edges are in contact,
 where both equal the contact position) and the lateral excursions are e^R_i = y^R_i,
 e^L_i = −y^L_i.

@@ -1,4 +1,4 @@
-"""Fundamental frequency of short clips (issue 3 section 1: 1.5 to 3 cycles, e.g. 30 frames
+"""Fundamental frequency of short clips (1.5 to 3 cycles, e.g. 30 frames
 at 4000 fps), where an FFT has far too coarse a resolution (fs/N = 133 Hz for N = 30).
 
 Method: a nonlinear least-squares fit of an offset plus a sum of harmonics,

@@ -1,4 +1,4 @@
-"""`analyze`: the feature table of one waveform set (issue 3 section 5).
+"""`analyze`: the feature table of one waveform set.
 
 Per channel: first-harmonic frequency, its uncertainty, amplitude and phase (interpolated
 FFT, thesis eqs. 5.1-5.4) and h (thesis eq. 4.6); per segment: cycle metrics (cycles.py);
@@ -11,7 +11,7 @@ estimates (dominated by the negative-frequency image bias of the one in use) and
 relative standard error of the mean period (regression of the closure instants on the
 cycle index) times f0.
 
-Short clips (issue 12 section 3): a window holding fewer than `MIN_FFT_CYCLES` (3) cycles
+Short clips: a window holding fewer than `MIN_FFT_CYCLES` (3) cycles
 (a real 30-frame clip at 4000 fps holds 1.5-3) cannot resolve its first harmonic by an FFT.
 There f0 and its 1-σ uncertainty come from the short-clip fit (f0.py) per channel and of
 the total glottal gap, the cycle metrics are computed over the complete cycles the clip

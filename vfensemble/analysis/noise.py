@@ -1,5 +1,4 @@
-"""Measurement noise of edge waveforms, and a periodicity test that allows for it (issue 12
-section 3).
+"""Measurement noise of edge waveforms, and a periodicity test that allows for it.
 
 A camera sees the edges with segmentation noise (the shipped twins: 1 pixel rms plus pixel
 quantization). The noise is white up to the Nyquist frequency, whereas the vibration puts its

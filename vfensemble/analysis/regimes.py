@@ -1,10 +1,10 @@
-"""Vibration regimes of every member of an ensemble (issue 3 section 4).
+"""Vibration regimes of every member of an ensemble.
 
 Input: the tail window of a simulation, edges (members, samples, channels) with the
 project's channel order (left fold first). Everything is numpy, vectorized over members and
 channels, and processed in chunks of members to bound memory.
 
-Measurement noise (issue 12 section 3): a camera adds white noise (the shipped twins: 1
+Measurement noise: a camera adds white noise (the shipped twins: 1
 pixel rms), which no noise-free tolerance survives. Its σ is estimated per channel from the
 data (`noise.noise_floor`: the median of the Hann periodogram) and every test below allows
 for it; on a noise-free simulation the estimate is the leakage between spectral lines and the
@@ -336,7 +336,7 @@ def classify_regimes(edges: np.ndarray, fs_hz: float, diverged: np.ndarray | Non
     """Regime of each member of `edges` (members, samples, channels) (module docstring).
 
     Pass the tail window only (e.g. the last 256 ms). `diverged` (members,) is the
-    simulation's flag. Channels are left fold first, then right (MODEL.md section 2).
+    simulation's flag. Channels are left fold first, then right (docs/model.md §2).
     A window of fewer than `MIN_SAMPLES` samples gives `unavailable` for every member that
     is not diverged.
     """
@@ -406,7 +406,7 @@ def _classify_chunk(x: np.ndarray, fs_hz: float, diverged: np.ndarray | None,
     damped = ~div & ~sustained(x, noise=sigma, ratio=damp_ratio, floor=floor)
 
     # Poincaré section per channel: rows are (member, channel).
-    # Excursions: left edges are negative (MODEL.md section 2); flipping them makes every
+    # Excursions: left edges are negative (docs/model.md §2); flipping them makes every
     # channel cross its section on the opening flank, which is slower and better sampled
     # than the closing flank.
     sign = np.where(np.arange(c) < c // 2, -1.0, 1.0)

@@ -1,4 +1,4 @@
-"""Amplitude spectra and the interpolated FFT (MODEL.md section 3, thesis eqs. 5.1-5.4).
+"""Amplitude spectra and the interpolated FFT (docs/model.md, eqs. 5.1-5.4).
 
 Conventions (numpy's DFT, X_k = Σ_n w(n) x(n) e^{−j2πkn/N}):
 
@@ -7,7 +7,7 @@ Conventions (numpy's DFT, X_k = Σ_n w(n) x(n) e^{−j2πkn/N}):
   units for a Hann window and when the window is zero-padded), f_k = k fs / N.
 - barycenter scheme, rectangular window (thesis eqs. 5.1-5.4, after Ming & Kang 1996): with
   peak bin k, δ = −A_{k−1}/(A_{k−1}+A_k) if A_{k−1} > A_{k+1} else A_{k+1}/(A_{k+1}+A_k);
-  f = (k+δ) fs/N, A = A_k πδ/sin(πδ), φ = φ_k − πδ(N−1)/N. The phase is MODEL.md's φ_k − πδ
+  f = (k+δ) fs/N, A = A_k πδ/sin(πδ), φ = φ_k − πδ(N−1)/N. The phase is docs/model.md's φ_k − πδ
   (numpy's sign; the thesis' +πδ is the other convention) with the exact finite-N factor
   (N−1)/N of the Dirichlet kernel. For a complex exponential all three are exact.
 - Hann window (periodic, w = ½ − ½cos 2πn/N): the main lobe is |W(d)| ≈ sinc(d)/(1−d²),
@@ -16,7 +16,7 @@ Conventions (numpy's DFT, X_k = Σ_n w(n) x(n) e^{−j2πkn/N}):
   about N/2). The sinc form of the kernel makes the Hann path approximate: for a complex
   exponential, measured over 100-300 Hz at fs = 2000 Hz: N = 512, < 4e-13 relative in
   frequency and < 2e-11 in amplitude; N = 128, < 5e-10 and < 5e-9.
-- Real tones: the negative-frequency image biases the rectangular scheme (MODEL.md: at
+- Real tones: the negative-frequency image biases the rectangular scheme (docs/model.md §3: at
   N = 512, fs = 2000 Hz, 100-300 Hz up to about 0.1 Hz, 0.3 % in amplitude, a few degrees in
   phase; measured here on cosines with phase 0.7 rad: 0.017 Hz, 0.16 %, 0.7°; at N = 128:
   0.74 Hz, 0.6 %, 8.5°). The Hann window's fast side-lobe decay shrinks that bias (N = 512:
@@ -54,7 +54,7 @@ def amplitude_spectrum(x: np.ndarray, fs_hz: float, n_fft: int | None = None,
     """One-sided amplitude spectrum: (f_hz (K,), amplitude (..., K, ...), phase_rad).
 
     The mean is removed, the window applied, the signal zero-padded to `n_fft` (default: its
-    length), A_k = 2|X_k|/Σw in the signal's units (MODEL.md section 3).
+    length), A_k = 2|X_k|/Σw in the signal's units (docs/model.md §3).
     """
     x = np.moveaxis(np.asarray(x, dtype=np.float64), axis, -1)
     n = x.shape[-1]

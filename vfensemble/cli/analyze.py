@@ -1,4 +1,4 @@
-"""`vfensemble analyze`: the feature table of a waveform file (issue 3 section 5)."""
+"""`vfensemble analyze`: the feature table of a waveform file."""
 
 from __future__ import annotations
 

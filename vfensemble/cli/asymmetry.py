@@ -1,4 +1,4 @@
-"""`vfensemble asymmetry`: Q factors of the asymmetry plane (MODEL.md section 5)."""
+"""`vfensemble asymmetry`: Q factors of the asymmetry plane (docs/model.md §5)."""
 
 from __future__ import annotations
 

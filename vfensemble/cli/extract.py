@@ -1,4 +1,4 @@
-"""`vfensemble extract`: high-speed video -> displacement waveforms (issue 4)."""
+"""`vfensemble extract`: high-speed video -> displacement waveforms."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""High-speed video of the glottis to displacement waveforms (issue 4; MODEL.md section 2).
+"""High-speed video of the glottis to displacement waveforms (docs/model.md §2).
 
 `extract(...)` is the entry point; `write_extraction(...)` writes its outputs all or nothing.
 """

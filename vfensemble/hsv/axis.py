@@ -1,4 +1,4 @@
-"""The glottal axis (MODEL.md section 2, thesis section 5.1) and the orientation conventions.
+"""The glottal axis (docs/model.md §2, thesis section 5.1) and the orientation conventions.
 
 The axis is the first-order least-squares line through the glottal contour. It is fitted as a
 total-least-squares line (principal direction of the contour points) so that it does not
@@ -20,7 +20,7 @@ anterior commissure; a glottal gap, if any, is posterior). `left_fold` says whic
 holds the patient's left fold: `image-left` or `image-right`. For an axis within 45° of
 vertical these are the image's left and right; for a more horizontal axis, `image-left` is the
 lower side (the image's left after a quarter turn clockwise). The displacement normal points
-towards the right fold (right fold positive, MODEL.md section 2).
+towards the right fold (right fold positive, docs/model.md §2).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """BAGLS-style frame folders with expert masks, the split used to fit and judge segmenters,
-and the scoring rule (issue 12 section 1).
+and the scoring rule.
 
 A recording folder holds `KK.jpg` (or `.png`) frames and `KK_seg.png` expert masks (0/255) of
 the same size, as in the BAGLS development split (its README). Its frames are samples of one

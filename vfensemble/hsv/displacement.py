@@ -1,4 +1,4 @@
-"""Fold-edge displacements from the glottal axis and the glottal area (MODEL.md section 2,
+"""Fold-edge displacements from the glottal axis and the glottal area (docs/model.md §2,
 thesis section 5.1).
 
 At a probe point (25 %, 50 %, 75 % of the glottal length from the anterior end: ventral,
@@ -10,7 +10,7 @@ Rays a few pixels before and after the probe are averaged, so the pixel staircas
 slanted edge averages out.
 
 Closure: where fewer than half of a probe's rays meet the glottis, that section is closed and
-both edges sit at the contact position, as in the model's observation (MODEL.md section 2:
+both edges sit at the contact position, as in the model's observation (docs/model.md §2:
 y^R = y^L = (e^R - e^L)/2, which lies off the axis when the folds are asymmetric). The
 contact is measured in the image (`contact_positions`): the folds meet along a dark line, so
 along the same rays the grey profile's minimum within the glottis' reach is the contact,

@@ -1,5 +1,5 @@
 """`extract(...)`: from a high-speed video to the six displacement waveforms and the glottal
-area (issue 4; MODEL.md section 2; thesis section 5.1).
+area (docs/model.md §2; thesis section 5.1).
 
 Pipeline: read frames and capture rate (`video`), take given masks (`masks`) or segment
 (`segment`), fit the glottal axis (`axis`), measure the edges at the probe fractions

@@ -1,5 +1,5 @@
 """Network glottis segmentation: a compact U-Net run by OpenCV's `cv2.dnn`, detection-gated in
-two passes (issue 12 section 1).
+two passes.
 
 The network (`models/glottis_unet.onnx`, trained by `tools/train_segmenter.py` on the fitting
 part of the BAGLS development split; its weights carry the CC BY-NC-SA 4.0 terms of BAGLS,

@@ -2,7 +2,7 @@
 extraction.rrd, all or nothing.
 
 Every file is first written into a temporary folder inside the output folder and moved into
-place only after all of them succeeded (issue 4 section 4: nothing half-written).
+place only after all of them succeeded: nothing is left half-written.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Classical glottis segmentation (no network weights can be fetched here; issue 4 section 2).
+"""Classical glottis segmentation (no network weights can be fetched here).
 
 The glottis is the dark region that changes: it is dark when open and covered by bright fold
 tissue when closed. Steps, on the whole clip at once:

@@ -1,4 +1,4 @@
-"""The Taichi ensemble integrator of the segmented body-cover family (MODEL.md section 1).
+"""The Taichi ensemble integrator of the segmented body-cover family (docs/model.md §1).
 
 One kernel integrates every member with fixed-step classic RK4 (t = k·dt) and writes
 decimated outputs. One kernel is compiled per (n, body, aero) and reused for any ensemble
@@ -135,7 +135,7 @@ def constants(values: np.ndarray, n: int) -> np.ndarray:
 @cache
 def _pressure():
     """The glottal pressure of one segment or of the whole glottis, shared by both kernels:
-    thesis eqs. 3.6-3.8, the four cases of MODEL.md (Aerodynamics), as selects: lower closed
+    docs/model.md, eqs. 3.6-3.8 (four cases), as selects: lower closed
     0, upper closed Ps, convergent Ps(1 - r^2), divergent 0 (jet separates)."""
     ti = init()
 
@@ -251,7 +251,7 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
 
     @ti.func
     def rhs(C: ti.template(), mbr, y):
-        """Equations of motion of MODEL.md section 1 (thesis eqs. 3.1-3.5) of member mbr."""
+        """Equations of motion of docs/model.md (eqs. 3.1-3.5) of member mbr."""
         dy = ti.Vector.zero(ti.f64, S)
         g = gaps(C, mbr, y)
         p = pressures(C, mbr, g)
@@ -297,7 +297,7 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
 
     @ti.func
     def observe(C: ti.template(), mbr, y, E: ti.template(), em, s):
-        """What the camera sees (MODEL.md section 2): the edge nearest the axis, into row
+        """What the camera sees (docs/model.md §2): the edge nearest the axis, into row
         em of E."""
         for i in ti.static(range(n)):
             e = ti.Vector([0.0, 0.0])
@@ -576,7 +576,7 @@ def _build_looped(n: int, body: str, aero: str, shared: bool):
     @ti.func
     def rhs(C: ti.template(), blk, y: ti.template(), dy: ti.template(), o,
             g: ti.template(), p: ti.template(), fb: ti.template()):
-        """Equations of motion of MODEL.md section 1 (thesis eqs. 3.1-3.5): dy[o + j] = ẏ_j."""
+        """Equations of motion of docs/model.md (eqs. 3.1-3.5): dy[o + j] = ẏ_j."""
         aero_state(C, blk, y, g, p)
         for f in range(2):
             put(fb, f, ti.Vector.zero(ti.f64, W))

@@ -1,5 +1,5 @@
 """classification.rrd: the plane classifier's regions with each classified input, on a
-blueprint (issue 10 section 4).
+blueprint.
 
 The plane is drawn in Q coordinates (x = Q_lr, y = Q_ap, in a 3-D view looking straight
 down: `_plane` module docstring). Entity layout:

@@ -1,5 +1,5 @@
 """`extraction.rrd`: the high-speed frames with the glottis mask, contour, glottal axis and the
-probe points per frame, and the extracted waveforms, on a stored blueprint (issue 4 section 4).
+probe points per frame, and the extracted waveforms, on a stored blueprint.
 
 Entity layout (both timelines `time` and `sample` index frames, as in every time series):
 

@@ -1,5 +1,4 @@
-"""map.rrd: the maps of a sweep in their own coordinates, on a blueprint (issue 6 section 4,
-issue 10 section 5).
+"""map.rrd: the maps of a sweep in their own coordinates, on a blueprint.
 
 The plane is drawn in Q coordinates (x = Q_lr, y = Q_ap, in a 3-D view looking straight
 down: `_plane` module docstring), every cell a filled box at its (Q_lr, Q_ap) whose label

@@ -1,4 +1,4 @@
-"""Ensemble sweeps over the model family (issue 6 sections 3-4): specs, members, shards,
+"""Ensemble sweeps over the model family: specs, members, shards,
 local or Dask execution, and the maps of the asymmetry plane.
 
 `load_spec(path)` -> `SweepSpec`; `run_sweep(spec, out)` writes a Parquet dataset of one row

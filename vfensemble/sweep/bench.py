@@ -1,4 +1,4 @@
-"""Measure a sweep against the bare kernel on the same members (issue 6 section 6).
+"""Measure a sweep against the bare kernel on the same members.
 
 `python -m vfensemble.sweep.bench SPEC.toml OUT` runs every shard of SPEC twice, alternating
 shard by shard so that a noisy shared machine loads both passes alike: once bare (members

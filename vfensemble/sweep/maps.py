@@ -3,7 +3,7 @@
 Per cell: `n_members`, `sustained_fraction` (members that neither diverge nor damp out),
 the dominant `regime` (most members; ties to the first in analysis.REGIMES order), the
 mean `f0_hz` and `amplitude_cm` over the cell's sustained members, and on the plane the
-classifier's `label` and `confidence` at the cell centre (MODEL.md section 5; classify.py).
+classifier's `label` and `confidence` at the cell centre (docs/model.md §5; classify.py).
 Empty cells keep their row with n_members = 0 and NaN / "" values.
 
 The plane's window defaults to the range the members span (for a grid spec, the spec's own
@@ -40,7 +40,7 @@ Q_LR_LABEL = "Q_lr (left/right asymmetry, eq. 5.14)"
 Q_AP_LABEL = "Q_ap (anterior/posterior asymmetry, eq. 5.14)"
 Q_DEFINITION = ("Q_lr = max(Q^m_lr, Q^k_lr): larger / smaller fold's total cover mass m and "
                 "stiffness k;  Q_ap = max(Q^m_ap, Q^k_ap): largest / smallest segment m and k "
-                "along a fold layer (MODEL.md section 5, thesis eqs. 5.11-5.14; both >= 1)")
+                "along a fold layer (docs/model.md, eqs. 5.11-5.14; both >= 1)")
 # Regime and class maps keep their own legends; these are the colour-mapped quantities.
 CONTINUOUS = (("sustained_fraction", "sustained fraction", "viridis", (0.0, 1.0)),
               ("f0_hz", "f0 (Hz)", "magma", None),

@@ -87,7 +87,7 @@ def _apply_q(values: dict[str, np.ndarray], fold: int, q: np.ndarray) -> None:
 def _apply_ap(values: dict[str, np.ndarray], folds: tuple[int, ...], fields: tuple[str, ...],
               g: np.ndarray, n: int) -> None:
     """Anterior/posterior gradient: segment i × g^(i/(n-1) - 1/2), dorsal/ventral = g
-    (MODEL.md section 5: Q^m_ap = Q^k_ap = max(g, 1/g) on a symmetric base)."""
+    (docs/model.md §5: Q^m_ap = Q^k_ap = max(g, 1/g) on a symmetric base)."""
     expo = np.arange(n) / (n - 1) - 0.5
     fac = g[:, None] ** expo[None, :]  # (N, n)
     for name in fields:

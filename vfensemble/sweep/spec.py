@@ -38,7 +38,7 @@ Special axis keys (beside every parameter key):
 - `ap`, `ap_L`, `ap_R`: an anterior/posterior gradient g on both folds or one: segment i
   (0 ventral .. n-1 dorsal) of the fields in `fields` (default m and k) is multiplied by
   g^(i/(n-1) - 1/2), so that dorsal/ventral = g and Q^m_ap = Q^k_ap = max(g, 1/g)
-  (MODEL.md section 5, eq. 5.13) while the mean segment keeps its value.
+  (docs/model.md, eq. 5.13) while the mean segment keeps its value.
 
 Axes apply in the order listed (factors commute; an absolute axis replaces what earlier
 axes did to its selection).

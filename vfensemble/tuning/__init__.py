@@ -1,2 +1,2 @@
-"""Per-subject tuning (issue 5, MODEL.md section 4): the thesis' coarse and fine stages and a
+"""Per-subject tuning (docs/model.md §4): the thesis' coarse and fine stages and a
 global ensemble search against an experimental waveform; synthetic twins of the Wei subjects."""

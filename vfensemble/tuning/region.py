@@ -1,4 +1,4 @@
-"""The region of the (Q_lr, Q_ap) plane (MODEL.md section 5) that a waveform allows at its
+"""The region of the (Q_lr, Q_ap) plane (docs/model.md §5) that a waveform allows at its
 noise level: profile likelihood (Raue et al. 2009, Bioinformatics 25:1923).
 
 Likelihood: Gaussian camera noise of rms σ (cm) on the aligned edge waveforms, so

@@ -12,7 +12,7 @@ window; shortened for a shorter waveform), under the keys `f_err_hz`, `h_err_max
 from the near-optimal members (J within 5 % of the best plus the objective's noise floor,
 the J that one pixel of measurement noise alone gives) the final stage evaluated: the
 spread (min, max, std) of every parameter's factor on nominal and of (Q_lr, Q_ap) of
-MODEL.md section 5.
+docs/model.md §5.
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], trac
     obj = Objective(target, lengths, tol, Tracker(time_weight=tracker.time_weight), dt_ms)
     ev = obj(Ensemble.from_sets([best]), "final", keep_aligned=True)
     # One computation: the numbers printed and `reached_tolerances` come from this same row,
-    # which is the objective's own row for this member (issue 5 problems 1 and 2).
+    # which is the objective's own row for this member.
     final = ev.row(0)
     final["n_fft"] = obj.lengths.n_fft
     final["reached_tolerances"] = bool(ev.within(tol)[0])
@@ -241,7 +241,7 @@ def report_markdown(rep: dict[str, Any]) -> str:
                        strict=False):
         lines.append(f"| {c} | {num(h, '+.4f')} | {num(a, '+.4f')} |")
     u = rep["uncertainty"]
-    lines += ["", "## Asymmetry (MODEL.md section 5)", "",
+    lines += ["", "## Asymmetry (docs/model.md §5)", "",
               f"Q_lr = {rep['Q_lr']:.4f}, Q_ap = {rep['Q_ap']:.4f}; right/left sums: "
               f"mass {rep['fold_sides']['m_right_over_left']:.4f}, stiffness "
               f"{rep['fold_sides']['k_right_over_left']:.4f}"]

@@ -1,4 +1,4 @@
-"""The pure scoring of model traces against one experimental waveform (MODEL.md sections 3
+"""The pure scoring of model traces against one experimental waveform (docs/model.md §3
 and 4): `score(experiment, model, diverged)` -> `Evaluation`. No simulation, budget, archive
 or callback here: the same inputs give the same numbers (`objective.Objective` simulates,
 counts and keeps the archive).
@@ -59,7 +59,7 @@ from ..waveform import Waveform
 
 PENALTY = 1e4
 # Alignment by the largest unbiased cross-correlation over the lag range, not the thesis'
-# first peak (MODEL.md section 3, `analysis.align`'s default): for a subharmonic waveform the
+# first peak (docs/model.md §3, `analysis.align`'s default): for a subharmonic waveform the
 # peak nearest zero lag is half a pattern off (README, tuning).
 PEAK_FRACTION = 0.0
 CLOSED_FRACTION = 0.02  # a segment is closed where its gap is below 2 % of its largest gap
@@ -67,7 +67,7 @@ CLOSED_FRACTION = 0.02  # a segment is closed where its gap is below 2 % of its 
 
 @dataclass(frozen=True)
 class Tolerances:
-    """ε_f (Hz), ε_h and ε_A (cm) of the thesis' fine stage (MODEL.md section 4)."""
+    """ε_f (Hz), ε_h and ε_A (cm) of the thesis' fine stage (docs/model.md §4)."""
 
     f_hz: float = 1.0
     h_cm: float = 0.01
@@ -327,7 +327,7 @@ def score(xp: Experiment, model: np.ndarray, diverged: np.ndarray, keep_aligned:
     max_lag = max(2, min(xp.exp.shape[0], model.shape[1]) // (2 if xp.short else 4))
     # Each member keeps its own aligned window (own_window), cut to the stage's FFT
     # length: a member's numbers never depend on the batch it was simulated in, so the
-    # search and the final report agree (issue 5 problem 1).
+    # search and the final report agree.
     al = align(xp.exp, safe[idx], xp.fs, max_lag=max_lag, own_window=True,
                peak_fraction=PEAK_FRACTION)
     win = np.minimum(al.length, xp.lengths.n_fft)

@@ -1,11 +1,11 @@
 """A data-driven start for the tuning: rest positions, per-fold scalings, damping and
 pressure estimated from the waveform itself, so that the search begins in the right basin.
 
-What the camera sees (MODEL.md section 2): per fold and segment the visible edge
+What the camera sees (docs/model.md §2): per fold and segment the visible edge
 e^α_i = min_β (x^α_βi + d^α_βi), y^R_i = +e^R_i, y^L_i = −e^L_i (the contact position while
 closed). The rest positions d shift the time-mean of each edge one for one while the
 section is open, so per channel the model's mean edge is matched to the experiment's by
-shifting d^α_i of both layers. The fine stage's two scalings (MODEL.md section 4) give the
+shifting d^α_i of both layers. The fine stage's two scalings (docs/model.md §4) give the
 rest: multiplying all m by ρ and dividing all k, κ by ρ scales f0 by 1/ρ; multiplying fold
 α's m, k, κ by σ^α keeps its natural frequency and scales its amplitude (force over
 stiffness) by about 1/σ^α. These three updates are a fixed-point iteration run for a small
@@ -58,7 +58,7 @@ class EdgeStats:
 
 def edge_stats(y: np.ndarray, fs_hz: float, n_pad: int = 8192) -> EdgeStats:
     """Statistics of signals y (N, L, 2n) in the camera's signed coordinate (right fold
-    positive, MODEL.md section 2)."""
+    positive, docs/model.md §2)."""
     y = np.asarray(y, dtype=np.float64)
     nseg = y.shape[-1] // 2
     sign = np.concatenate([-np.ones(nseg), np.ones(nseg)])

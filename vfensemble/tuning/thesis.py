@@ -1,4 +1,4 @@
-"""The thesis' two tuning stages, automated (MODEL.md section 4, thesis chapter 4).
+"""The thesis' two tuning stages, automated (docs/model.md §4, thesis chapter 4).
 
 Coarse stage (90 ms simulated, 64 ms of experiment, 128-point FFT), four steps, each one
 small ensemble over its parameter group in one kernel launch, keeping the member best by the
@@ -14,7 +14,7 @@ step's criterion (the current set is always a member, so a step never makes thin
 back to step 1 whenever the first-harmonic frequency moves (|f̃| above 2 ε_f, the 128-point
 FFT's accuracy, after step 2-4).
 
-Fine stage (280 ms, 256 ms, 512-point FFT), only m, k, κ change (MODEL.md section 4, as
+Fine stage (280 ms, 256 ms, 512-point FFT), only m, k, κ change (docs/model.md §4, as
 the thesis ran it on H1, eq. 5.7 -> 5.9):
 (1) all m × ρ, all k and κ / ρ, ρ on a grid around the prediction ρ0 = f_model / f_exp,
 until |f̃| ≤ ε_f; (2) per fold α **and segment** i, m^α_βi, k^α_βi and that segment's κ
@@ -315,7 +315,7 @@ def segment_factors(sig: np.ndarray, kappa_rule: str = "next"
                     ) -> tuple[np.ndarray, np.ndarray]:
     """Factors of the fine stage's σ per fold and segment, `sig` (K, 2, n): for m and k
     (K, 2, 1, n) (both layers) and for κ (K, 2, 1, n + 1). Which κ moves with segment i is
-    the [choice] of MODEL.md section 4: "next" κ_{i+1}, "anchor" the anchor spring of an
+    the [choice] of docs/model.md §4: "next" κ_{i+1}, "anchor" the anchor spring of an
     end segment (κ_1 for the first, κ_{n+1} for the last) and none for a middle one; both
     reproduce eq. 5.9 (the dorsal segment moves κ_4 only)."""
     k_n, _, n = sig.shape
@@ -333,7 +333,7 @@ def segment_factors(sig: np.ndarray, kappa_rule: str = "next"
 
 def _sigma_family(cur: ParameterSet, row: dict, tol: Tolerances, step: float,
                   kappa_rule: str) -> tuple[Ensemble, np.ndarray]:
-    """The σ grid of one fine iteration, per fold and segment (MODEL.md section 4): for
+    """The σ grid of one fine iteration, per fold and segment (docs/model.md §4): for
     every channel (fold α, segment i) outside ε_h or ε_A, σ^α_i alone on 5 values around
     the prediction σ0 = A_model / A_exp of that channel (other σ = 1), all of them together
     on the same 5 relative steps, and the current set. Returns the ensemble and σ (K, 2, n)."""

@@ -1,5 +1,5 @@
-"""`tune(...)`: the thesis stages and/or the global search against one waveform
-(issue 5 section 1); the report of what they reached is `report.finish`'s.
+"""`tune(...)`: the thesis stages and/or the global search against one waveform;
+the report of what they reached is `report.finish`'s.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
-"""Synthetic twins (issue 5 section 4): "experimental" waveforms made by the model and a
+"""Synthetic twins: "experimental" waveforms made by the model and a
 camera model, one per Wei (2012) subject that sustains vibration.
 
-Camera model (the thesis' clinical system, MODEL.md section 2): the six visible edges
+Camera model (the thesis' clinical system, docs/model.md §2): the six visible edges
 y^α_i of a simulation, sampled at 2000 frames/s from a random start phase after the onset
 transient, Gaussian segmentation noise of 1 pixel rms, quantized to the pixel of a
 256-pixel glottal length of 1.2 cm (0.0046875 cm per pixel), written back in cm.
@@ -121,7 +121,7 @@ CALIBRATION_SEED = 2026
 
 
 def calibration_sets() -> dict[str, tuple[ParameterSet, str]]:
-    """The calibration twins' generating sets (issue 11 section 2): sets that are not in the
+    """The calibration twins' generating sets: sets that are not in the
     thesis, two per class, each an Appendix A healthy set changed in one way:
     left/right detuning of a whole fold (paralysis), an anterior/posterior gradient along
     both folds (nodule), one heavy segment on one fold (polyp), or a symmetric change of
@@ -207,7 +207,7 @@ camera separates a twin from the model: they calibrate the region of `tune`
 (`benchmarks/region_calibration.py`), not the model.
 
 Each `<name>.json` sidecar holds the generating set (`params_absolute`), its class and true
-`Q_lr`, `Q_ap` (MODEL.md section 5), the seed (base {seed} + index) and the camera settings.
+`Q_lr`, `Q_ap` (docs/model.md §5), the seed (base {seed} + index) and the camera settings.
 Regenerate with `python -c "from vfensemble.tuning.twins import generate_calibration;
 generate_calibration()"`.
 
@@ -229,7 +229,7 @@ def fixed_body_set(sid: str) -> ParameterSet:
 
 def generate_fixed_body(out_dir: str | Path = FIXED_BODY_DIR,
                         seed: int = FIXED_BODY_SEED) -> dict[str, str]:
-    """Write the fixed-body twins (issue 15 section 4): `make_twin` of `fixed_body_set(ID)`
+    """Write the fixed-body twins: `make_twin` of `fixed_body_set(ID)`
     for every subject whose fixed-body set sustains vibration (`sustains`), same camera as
     the thesis twins, seed base `seed` + subject index; and the folder's README.
     Returns subject -> regime of a 280 ms run (the non-sustaining ones are not written)."""
@@ -316,7 +316,7 @@ def readme(ids: list[str], ok: np.ndarray, regimes: list[str], seed: int) -> str
     return f"""# Synthetic twins of the Wei (2012) subjects — SYNTHETIC DATA, NOT MEASUREMENTS
 
 Every file here was made by the model, not by a camera. Each `<ID>.csv` is a 256 ms
-"experimental" waveform of Wei subject `<ID>` (Appendix A, default reading of MODEL.md:
+"experimental" waveform of Wei subject `<ID>` (Appendix A, default reading of docs/model.md:
 errata on, c = value × nominal k, ζ2 = 0.2, aero global), produced by
 `vfensemble.tuning.twins.make_twin` and a camera model:
 
