@@ -1,5 +1,5 @@
-"""The README's tour is true: every `$ vfensemble ...` command it shows runs on the shipped
-data and prints the lines the README shows.
+"""The tour (docs/tour.md) is true: every `$ vfensemble ...` command it shows runs on the
+shipped data and prints the lines the tour shows.
 
 A tour block is a fenced code block whose first line starts with `$ `. Each command's shown
 output must appear in what it prints, in order: consecutive lines stay consecutive, a line
@@ -31,7 +31,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-README = ROOT / "README.md"
+# The tour lives in docs/tour.md (the README links to it); every "README" below means that page.
+README = ROOT / "docs" / "tour.md"
 NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 # Wall times and rates vary from run to run and machine to machine.
 TIMING = re.compile(r"[-+]?\d+(?:\.\d+)?(?=\s?(?:s\b|members/s|frames/s))")
