@@ -1,8 +1,22 @@
 """tuning.rrd: objective per iteration, the final model traces aligned over the experiment
 per channel, their amplitude spectra overlaid, the parameter trajectories, the report, and
-(when computed) the region: the profiles Δχ² against Q_lr and Q_ap with their threshold, and
-the grid points on the (Q_lr, Q_ap) plane (inside the region green, outside grey; the point
-reported and the best fit marked), as points in Q coordinates that show them on hover."""
+(when computed) the region.
+
+The region's panels are drawn in their own coordinates (3-D views looking straight down,
+`_plane` module docstring), each with a border, ticks and axis names; the view names say
+what the colours mean:
+
+- `region/plane`: every grid point at its (Q_lr, Q_ap) (`grid`: inside the region green,
+  outside grey, Δχ² on hover), and `fits`: the best fit and the point reported, labelled;
+- `region/profile_Q_lr`, `region/profile_Q_ap`: Δχ² against that factor; `points` every grid
+  point (each is an upper bound of both profiles at its own Q), `profile` the line through
+  that profile's own grid points and the optimum, and `threshold` the line a value is judged
+  against (the 1-D threshold plus the optimizer's shortfall), labelled with its value. The
+  Δχ² axis stops at `PROFILE_TOP` times that line; points above it sit on the top edge and
+  keep their value in their hover label.
+
+Colours are chosen for the viewer's dark theme: no series or mark is black.
+"""
 
 from __future__ import annotations
 
@@ -13,17 +27,47 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from ._core import PALETTE, recording_file, send_markdown
+from ._plane import Frame, send_frame, send_labelled_points, send_lines, view_coordinates
 
-EXP_RGB = (0, 0, 0)
-MODEL_RGB = (213, 94, 0)
-
+EXP_RGB = (86, 180, 233)  # sky blue: the experiment
+MODEL_RGB = (213, 94, 0)  # vermillion: the model
 
 INSIDE_RGB = (0, 158, 115)
 OUTSIDE_RGB = (170, 170, 170)
 POINT_RGB = (204, 121, 167)
+BEST_RGB = (240, 228, 66)
+PROFILE_RGB = PALETTE[0]
+THRESHOLD_RGB = PALETTE[1]
+PROFILE_TOP = 4.0  # the Δχ² axis ends at this many times the threshold line
 
 
-def tuning_blueprint(channels: list[str], region: bool = False) -> rrb.Blueprint:
+def _pad(lo: float, hi: float, frac: float = 0.05, least: float = 0.01) -> tuple[float, float]:
+    """A range around [lo, hi] with a margin, never of zero width."""
+    span = max(hi - lo, least)
+    return lo - frac * span, hi + frac * span
+
+
+def region_frames(reg) -> dict[str, Frame]:
+    """The frames of the region's three panels: the plane in Q units, each profile in a unit
+    square (Q against Δχ²)."""
+    p = reg.points
+    ql, qa, dchi = (np.asarray(p[k], dtype=np.float64) for k in ("Q_lr", "Q_ap", "delta_chi2"))
+    ok = np.isfinite(ql) & np.isfinite(qa) & np.isfinite(dchi)
+    thr = reg.threshold_1d + reg.shortfall_chi2
+    frames = {"plane": Frame(_pad(*_span(ql[ok])), _pad(*_span(qa[ok])), "Q_lr", "Q_ap")}
+    top = min(float(dchi[ok].max()) if ok.any() else thr, PROFILE_TOP * thr)
+    for axis, x in (("Q_lr", ql), ("Q_ap", qa)):
+        frames[axis] = Frame(_pad(*_span(x[ok])), (0.0, max(top, 1.25 * thr)), axis,
+                             "Δχ²", unit_square=True)
+    return frames
+
+
+def _span(x: np.ndarray) -> tuple[float, float]:
+    return (float(x.min()), float(x.max())) if x.size else (1.0, 1.0)
+
+
+def tuning_blueprint(channels: list[str], frames: dict[str, Frame] | None = None
+                     ) -> rrb.Blueprint:
     traces = rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/traces/{c}", name=f"{c} (cm)")
                             for c in channels])
     spectra = rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/spectra/{c}",
@@ -33,48 +77,82 @@ def tuning_blueprint(channels: list[str], region: bool = False) -> rrb.Blueprint
                         rrb.TimeSeriesView(origin="/parameters", name="parameters"),
                         rrb.TextDocumentView(origin="/report", name="report"))
     views = [traces, spectra, side]
-    if region:
+    if frames is not None:
+        top = frames["Q_lr"].y_range[1]
         views.append(rrb.Vertical(
-            rrb.Spatial2DView(origin="/region/plane", name="region (Q_lr, Q_ap)"),
-            rrb.Spatial2DView(origin="/region/profile_Q_lr", name="profile: Q_lr, delta chi2"),
-            rrb.Spatial2DView(origin="/region/profile_Q_ap", name="profile: Q_ap, delta chi2")))
-    return rrb.Blueprint(rrb.Horizontal(*views), collapse_panels=True)
+            frames["plane"].view("/region/plane",
+                                 "region (Q_lr, Q_ap): green inside, grey outside",
+                                 "$origin/**"),
+            *[frames[a].view(f"/region/profile_{a}",
+                             f"profile of {a}: Δχ² (axis to {top:.4g}), green inside",
+                             "$origin/**") for a in ("Q_lr", "Q_ap")]))
+    # The region's column is the tune's result: a little wider than the others.
+    shares = [1.0, 1.0, 1.0, 1.4][:len(views)]
+    return rrb.Blueprint(rrb.Horizontal(*views, column_shares=shares), collapse_panels=True)
 
 
-def _log_region(rec: rr.RecordingStream, reg) -> None:
+def _marks(rec: rr.RecordingStream, entity: str, frame: Frame, x, y, colors,
+           labels: list[str], radius_pt: float) -> None:
+    """Points at data (x, y) above the frame's lines, their labels on hover."""
+    rec.log(entity, rr.Points3D(frame.scene(x, y, layer=3), colors=colors, labels=labels,
+                                radii=rr.Radius.ui_points(radius_pt), show_labels=False),
+            static=True)
+
+
+def _log_region(rec: rr.RecordingStream, reg, frames: dict[str, Frame]) -> None:
     """The region's grid points on the plane and its two profiles (module docstring)."""
     p = reg.points
-    ok = np.asarray(p["reached"], dtype=bool)
+    kinds = np.asarray(p["profile"])
     inside = np.asarray(p["inside"], dtype=bool)
     ql, qa, dchi = (np.asarray(p[k], dtype=np.float64) for k in ("Q_lr", "Q_ap", "delta_chi2"))
-    colors = np.where(inside[ok, None], INSIDE_RGB, OUTSIDE_RGB).astype(np.uint8)
-    rec.log("region/plane/grid", rr.Points2D(np.stack([ql[ok], qa[ok]], axis=1),
-                                             colors=colors, radii=0.01,
-                                             labels=[f"delta chi2 {v:.2f}" for v in dchi[ok]]),
-            static=True)
+    ok = np.isfinite(ql) & np.isfinite(qa) & np.isfinite(dchi)
+    colors = np.where(inside[:, None], INSIDE_RGB, OUTSIDE_RGB).astype(np.uint8)
+    hover = [f"{k}: Q_lr {a:.4g}, Q_ap {b:.4g}, delta chi2 {d:.4g}"
+             for k, a, b, d in zip(kinds, ql, qa, dchi, strict=True)]
+
+    plane = frames["plane"]
+    view_coordinates(rec, "region/plane")
+    send_frame(rec, "region/plane/frame", plane)
+    _marks(rec, "region/plane/grid", plane, ql[ok], qa[ok], colors[ok],
+           [h for h, o in zip(hover, ok, strict=True) if o], 3.0)
+    best = ok & (kinds == "optimum")
+    fits = [("best fit", float(ql[i]), float(qa[i]), BEST_RGB) for i in np.flatnonzero(best)]
     if reg.parsimonious_q:
         q = reg.parsimonious_q
-        rec.log("region/plane/point", rr.Points2D([[q["Q_lr"], q["Q_ap"]]], colors=[POINT_RGB],
-                                                  radii=0.02, labels=["point reported"]),
-                static=True)
+        fits.append(("point reported", q["Q_lr"], q["Q_ap"], POINT_RGB))
+    if fits:
+        names, x, y, rgb = zip(*fits, strict=True)
+        send_labelled_points(rec, "region/plane/fits", plane, x, y, list(names),
+                             colors=list(rgb), radius_pt=5.0)
+
     # The line a profile value is judged against: the threshold plus the optimizer's
     # shortfall (region module docstring).
     thr = reg.threshold_1d + reg.shortfall_chi2
+    thr_label = (f"threshold {thr:.4g} = {reg.threshold_1d:.3g} + shortfall "
+                 f"{reg.shortfall_chi2:.3g}")
     for axis, x in (("Q_lr", ql), ("Q_ap", qa)):
-        kinds = np.asarray(p["profile"])
+        frame, root = frames[axis], f"region/profile_{axis}"
+        top = frame.y_range[1]
+        view_coordinates(rec, root)
+        send_frame(rec, f"{root}/frame", frame)
+        shown = np.minimum(dchi, top)  # above the axis: on its top edge
+        _marks(rec, f"{root}/points", frame, x[ok], shown[ok], colors[ok],
+               [h for h, o in zip(hover, ok, strict=True) if o], 2.5)
         sel = ok & ((kinds == axis) | (kinds == "optimum"))  # the optimum is on both
-        if not sel.any():
-            continue
-        order = np.argsort(x[sel])
-        xy = np.stack([x[sel][order], dchi[sel][order]], axis=1)
-        rec.log(f"region/profile_{axis}/profile", rr.LineStrips2D([xy], colors=[PALETTE[0]]),
-                static=True)
-        rec.log(f"region/profile_{axis}/points", rr.Points2D(xy, colors=np.where(
-            inside[sel][order, None], INSIDE_RGB, OUTSIDE_RGB).astype(np.uint8), radii=0.01),
-            static=True)
-        rec.log(f"region/profile_{axis}/threshold",
-                rr.LineStrips2D([[[xy[0, 0], thr], [xy[-1, 0], thr]]], colors=[PALETTE[1]]),
-                static=True)
+        if sel.sum() >= 2:
+            order = np.argsort(x[sel])
+            send_lines(rec, f"{root}/profile", frame,
+                       [np.stack([x[sel][order], shown[sel][order]], axis=1)],
+                       f"profile of {axis}", rgb=PROFILE_RGB)
+        x0, x1 = frame.x_range
+        send_lines(rec, f"{root}/threshold", frame, [np.array([[x0, thr], [x1, thr]])],
+                   thr_label, rgb=THRESHOLD_RGB)
+        # Its label right of the frame at the line's height, where the view leaves room
+        # (a point's label is drawn below the point, hence the lift).
+        rec.log(f"{root}/threshold/label", rr.Points3D(
+            frame.scene([x1], [thr], layer=4) + [0.27 * frame.unit(), 0.04 * frame.unit(), 0.0],
+            labels=[f"threshold {thr:.4g}"], colors=[THRESHOLD_RGB],
+            radii=rr.Radius.ui_points(0.5), show_labels=True), static=True)
 
 
 def _series(rec: rr.RecordingStream, entity: str, timeline: str, index: np.ndarray,
@@ -98,7 +176,8 @@ def write_tuning(path: str | Path, *, history: list[dict], exp: np.ndarray,
     from ..analysis import amplitude_spectrum
     from ._core import send_series
 
-    with recording_file(path, tuning_blueprint(channels, region is not None),
+    frames = region_frames(region) if region is not None else None
+    with recording_file(path, tuning_blueprint(channels, frames),
                         recording_name=title) as rec:
         calls = np.array([h["call"] for h in history], dtype=np.int64)
         if calls.size:
@@ -129,7 +208,7 @@ def write_tuning(path: str | Path, *, history: list[dict], exp: np.ndarray,
                         [PALETTE[k % len(PALETTE)] for k in range(varying.size)])
         send_markdown(rec, "report", report_md)
         if region is not None:
-            _log_region(rec, region)
+            _log_region(rec, region, frames)
     return Path(path)
 
 
