@@ -9,7 +9,7 @@ max_step 0.001 ms) on the plain-numpy right-hand side:
     (24-280 ms) against the reference's, relative.
 
 Usage: python benchmarks/convergence.py [--quick] [--out benchmarks/results]
-Writes convergence.json and convergence.md (the README table).
+Writes convergence.json and convergence.md (the table in docs/readings.md, "Choosing dt").
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Regimes of the nominal set and the 14 Wei subjects in both aero modes (README table).
+"""Regimes of the nominal set and the 14 Wei subjects in both aero modes (docs/readings.md).
 
 Usage: python benchmarks/regimes_table.py [--dt MS] [--collision k|3k] [--body-damping ...]
 280 ms simulated, regimes on the last 256 ms (vfensemble.analysis.regimes).

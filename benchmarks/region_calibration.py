@@ -102,7 +102,7 @@ def main() -> None:
                    {"absolute": truth["params_absolute"]}), "tuned": res.best,
                    **({"parsimonious": reg.parsimonious} if reg.parsimonious else {})},
                    SETTLED if data_start else FINE), "region_members": reg.members,
-               # The profiles themselves (region.parquet's columns), for the README's plots.
+               # The profiles themselves (region.parquet's columns), for plots.
                "profile": {k: [v if isinstance(v, str) else float(v) for v in col]
                            for k, col in reg.frame()[["profile", "Q_lr", "Q_ap",
                                                       "delta_chi2", "reached"]].items()}}

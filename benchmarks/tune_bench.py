@@ -15,7 +15,7 @@ starts of the H3, P1 and U1 twins' generating sets (settled window, WIDE_DIMENSI
 members each): J reached, members and wall time.
 
 Results (one JSON line per tune, with the generating set's own J on the same window):
-`benchmarks/results/tune_bench.jsonl`, tabulated in the README ("Speed", tuning). On 2
+`benchmarks/results/tune_bench.jsonl`, tabulated in docs/tuning.md. On 2
 shared cores a global tune of a 256 ms twin takes 45-91 s (target 3 minutes).
 """
 

@@ -78,7 +78,7 @@ def test_table_disagreements_follow_appendix_a(computed, key, implied):
 
 
 def test_h2_qk_ap_is_within_tolerance_of_both_tables(computed):
-    # README errata: Table A gives 1.134, Table 5.1 prints 1.135; both are within TOL.
+    # Errata (data/wei2012/README.md): Table A gives 1.134, Table 5.1 prints 1.135: both within TOL.
     assert computed["H2"]["Qk_ap"] == pytest.approx(1.134, abs=5e-4)
     assert abs(computed["H2"]["Qk_ap"] - 1.135) <= TOL
 

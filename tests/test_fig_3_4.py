@@ -1,5 +1,5 @@
-"""Thesis Fig. 3.4 under the reading the README adopts (the reading study
-is benchmarks/fig_3_4.py, its table in the README): aero per segment, ζ2 = 0.2, the damping
+"""Thesis Fig. 3.4 under the reading docs/readings.md adopts (the reading study
+is benchmarks/fig_3_4.py, its table there): aero per segment, ζ2 = 0.2, the damping
 switch of eqs. 4.2-4.4 (ζ_open 0.4, ζ_closed 0.8), positions plotted from the glottal axis
 (covers at x + d, the body at x_B + 0.3 cm)."""
 

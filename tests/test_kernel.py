@@ -74,7 +74,8 @@ def test_taichi_equals_numpy_rk4(name, make):
 
 @pytest.mark.parametrize("ps_name", ["nominal", "H1", "U4"])
 def test_taichi_vs_dop853_first_20ms(ps_name):
-    """Within the convergence study's bounds (README): a few 1e-4 cm at dt 0.005 ms."""
+    """Within the convergence study's bounds (docs/readings.md, "Choosing dt"): a few 1e-4 cm
+    at dt 0.005 ms."""
     ps = nominal() if ps_name == "nominal" else subject(ps_name)
     ens = Ensemble.from_sets([ps])
     ref = Reference(ps)

@@ -1,5 +1,5 @@
 """The Steinecke & Herzel (1995) two-mass preset as their equations are written (the
-regime map is benchmarks/steinecke_herzel.py, its table in the README).
+regime map is benchmarks/steinecke_herzel.py, its table in docs/readings.md).
 
 What those equations give here: 1:1 locking near Q = 1 at every pressure of the map, lost only
 in narrow islands below Q = 0.45 (period 2 at Q 0.38-0.44 for Ps 0.008-0.012), and not

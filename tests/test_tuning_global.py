@@ -1,7 +1,7 @@
 """Global search: the hand-over from the thesis stages, the search
 space, determinism, restarts and the portfolio of starts.
 
-Measured, not asserted (README, "Tuning"): the tuned Q_lr of the polyp and paralysis twins
+Measured, not asserted (docs/tuning.md): the tuned Q_lr of the polyp and paralysis twins
 is not within 0.05 of the generating sets' for every seed; that question stays open.
 """
 

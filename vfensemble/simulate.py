@@ -18,7 +18,7 @@ from .params import ParameterSet
 from .progress import Progress
 from .waveform import Waveform, channel_names
 
-# Default step from the convergence study (README, "Choosing dt"): limit-cycle frequencies
+# Default step from the convergence study (docs/readings.md, "Choosing dt"): limit-cycle frequencies
 # within 0.05% of a tight DOP853 reference on every clean limit cycle tested, at half the
 # cost of dt = 0.005 ms (which is no better on the first 20 ms of grazing contacts).
 DEFAULT_DT_MS = 0.01

@@ -28,7 +28,7 @@ from .video import capture_rate, read_frames
 SEGMENTERS = ("network", "classical")
 DEFAULT_SEGMENTER = "network"  # benchmarks/results/segmentation.json: the better one
 # A glottis vibrates: the pixels a segmenter finds must change between frames at least this
-# many times more than the frame's tissue does (`temporal_contrast`; measured in the README).
+# many times more than the frame's tissue does (`temporal_contrast`; docs/extraction.md).
 MIN_TEMPORAL_CONTRAST = 2.0
 TISSUE_SD_FLOOR = 0.5  # grey levels: a noiseless rendered video still has a finite contrast
 

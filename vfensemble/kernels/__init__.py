@@ -28,7 +28,7 @@ from .body_cover import (
 __all__ = ["LANES", "LANES_MAX_N", "UNROLL_MAX_N", "ChunkOutput", "StateLayout", "aero_names",
            "build", "build_looped", "columns", "constants", "init", "initialized", "run_chunk"]
 
-SLICE_S = 0.5  # target wall time of one launch (s): no measurable loss (README, "Speed")
+SLICE_S = 0.5  # target wall time of one launch (s): no measurable loss (docs/performance.md)
 FIRST_SLICE_STEPS = 16  # the first launch is short: it measures the speed
 
 

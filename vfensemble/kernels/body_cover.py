@@ -152,7 +152,7 @@ def _pressure():
 # (its default width on AVX-512 targets): 4 float64 lanes; 8 or 16 ran no faster.
 LANES = 4
 # n up to which the lanes kernel is the default: 2.5x the one-member kernel's speed at
-# n = 3, but 0.72x at n = 5 (README, "Speed").
+# n = 3, but 0.72x at n = 5 (docs/performance.md).
 LANES_MAX_N = 3
 
 
@@ -408,7 +408,7 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
         arrays once per launch; every RK4 stage then runs one lane loop whose body is one
         member's right-hand side, and LLVM vectorizes it across the lanes. The stages are a
         run-time loop so that the right-hand side is generated once, not four times: half
-        the compile time at the same speed (README). Lanes past N run copies of member
+        the compile time at the same speed (docs/performance.md). Lanes past N run copies of member
         N - 1 and write nothing; a lane that stops (status >= 0) writes its state into Y at
         once and computes on from zeros, so it never feeds its blow-up on.
         """
@@ -499,7 +499,7 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
 
 
 # n above which the looped kernel is built: the unrolled one's compile time grows steeply
-# with n, the looped one's slowly (README, "Speed").
+# with n, the looped one's slowly (docs/performance.md).
 UNROLL_MAX_N = 5
 
 
@@ -509,7 +509,7 @@ def build_looped(n: int, body: str, aero: str, shared: bool = False):
     The same equations, but Taichi sees one cover mass at a time: masses, segments, RK4
     stages and state rows are run-time loops over local arrays, so the code size, and the
     compile time, do not grow with n. Arrays are laid out `[block, row, lane]` with one
-    lane per block (the layout of an attempt at SIMD lanes; see the README).
+    lane per block (the layout of an attempt at SIMD lanes; see docs/performance.md).
     """
     return _build_looped(n, body, aero, bool(shared))
 

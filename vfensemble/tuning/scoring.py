@@ -25,7 +25,7 @@ Objective (dimensionless, smaller is better; tolerances ε_f, ε_h, ε_A of the 
 J = (f̃/ε_f)² + mean_c (h̃_c/ε_h)² + mean_c (Ã_c/ε_A)² + w (e_time/ε_A)² + (e_spec/ε_A)²,
 w = 1 by default (`Experiment.time_weight`, `tune --time-weight`). Only e_time is the
 likelihood of the data under Gaussian camera noise: h̃ (peak-to-peak of noisy edges) and the
-amplitude spectra carry a noise bias that a model can trade against its shape (README,
+amplitude spectra carry a noise bias that a model can trade against its shape (docs/tuning.md,
 tuning; `data/synthetic/lookalikes/`). The likelihood itself is `Evaluation.misfit_cm2`
 (the squared difference summed over the window, scaled to `n_fft` samples per channel),
 which the region (`region.py`) uses: aligned at its own delay, the one of least squared
@@ -60,7 +60,7 @@ from ..waveform import Waveform
 PENALTY = 1e4
 # Alignment by the largest unbiased cross-correlation over the lag range, not the thesis'
 # first peak (docs/model.md §3, `analysis.align`'s default): for a subharmonic waveform the
-# peak nearest zero lag is half a pattern off (README, tuning).
+# peak nearest zero lag is half a pattern off (docs/tuning.md).
 PEAK_FRACTION = 0.0
 CLOSED_FRACTION = 0.02  # a segment is closed where its gap is below 2 % of its largest gap
 

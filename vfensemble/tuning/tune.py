@@ -24,7 +24,7 @@ from .thesis import thesis_tune
 
 METHODS = ("thesis", "global", "both")
 # Global step (in the [0, 1] coordinates) around a data-driven start: the start's basin is
-# narrow; at the default 0.15 no member of 6000 improved on it (P1 twin, README).
+# narrow; at the default 0.15 no member of 6000 improved on it (P1 twin, docs/tuning.md).
 DATA_START_SIGMA = 0.04
 
 
@@ -53,7 +53,7 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
 
     Option `starts`: that many global searches (seeds seed, seed + 1, ...), the budget split
     evenly, the lowest J kept (`_portfolio`); the near-optimal members of all of them give
-    the uncertainty (measured on the twins: README, tuning). Neither option is the default.
+    the uncertainty (measured on the twins: docs/tuning.md). Neither option is the default.
 
     Option `time_weight`: w of the time-domain term of J (objective module docstring) for
     every objective of the tune, the final report included."""
