@@ -33,7 +33,24 @@ from .params import (
 
 
 class Ensemble:
-    """N parameter sets as one (N, P) float64 array; `ens["m"]` is an (N, 2, 2, n) view."""
+    """N parameter sets of one model (same n, body, aero) as one (N, P) float64 array.
+
+    Column j of `values` is `layout(n).columns[j]` (`m_L_lo_1`, ..., `Ps`); `ens["m"]` is
+    an (N, 2, 2, n) view of the masses, and likewise for every field of `ParameterSet`
+    (units as there: g, cm, ms). This is what `simulate` integrates in one launch.
+
+    Args:
+        values: (N, P) absolute values, P = `layout(n).size`.
+        n: Segments per fold.
+        body: "moving" or "fixed".
+        aero: "global" or "segment".
+        names: One name per member (default `member0`, `member1`, ...).
+        validate: Check every value's range (False for values already checked).
+
+    Raises:
+        ParameterError: `values` of the wrong shape, an unknown `body` or `aero`, a name
+            count that differs from N, or (with `validate`) a value out of range.
+    """
 
     def __init__(self, values: np.ndarray, n: int, body: Body = "moving",
                  aero: Aero = "global", names: Sequence[str] | None = None,
@@ -72,16 +89,20 @@ class Ensemble:
 
     @property
     def columns(self) -> list[str]:
+        """The column names of `values`, in order."""
         return self.layout.columns
 
     def validate(self) -> None:
+        """Raise `ParameterError` naming the first value outside its range."""
         validate_values({k: self[k] for k in FIELD_NAMES}, self.n, "ensemble")
 
     def member(self, i: int) -> ParameterSet:
+        """Member `i` as a `ParameterSet`."""
         return ParameterSet.from_vector(self.values[i], self.n, self.body, self.aero,
                                         name=self.names[i])
 
     def subset(self, index: Any) -> Ensemble:
+        """The members selected by `index` (an int, slice, index array or boolean mask)."""
         idx = np.arange(len(self))[index]
         return Ensemble(self.values[idx], self.n, self.body, self.aero,
                         [self.names[i] for i in np.atleast_1d(idx)], validate=False)
@@ -99,6 +120,11 @@ class Ensemble:
 
     @classmethod
     def from_sets(cls, sets: ParameterSet | Iterable[ParameterSet]) -> Ensemble:
+        """The ensemble of one or more sets, named by their names.
+
+        Raises:
+            ParameterError: No set, or sets that differ in (n, body, aero).
+        """
         sets = [sets] if isinstance(sets, ParameterSet) else list(sets)
         if not sets:
             raise ParameterError("ensemble: no parameter sets given")
@@ -116,7 +142,15 @@ class Ensemble:
     def from_arrays(cls, n: int, body: Body = "moving", aero: Aero = "global",
                     base: ParameterSet | None = None, size: int | None = None,
                     **fields: np.ndarray) -> Ensemble:
-        """From per-field arrays (N, *field_shape); missing fields come from `base`."""
+        """From per-field arrays of shape (N, *field shape); missing fields from `base`.
+
+        Example: `Ensemble.from_arrays(3, base=nominal(), Ps=np.linspace(0.004, 0.012, 9))`
+        gives 9 members that differ only in Ps.
+
+        Raises:
+            ParameterError: A missing field without `base`, an unknown field, or fields
+                that disagree on N (give `size` when every field is a scalar).
+        """
         if base is None and set(fields) != set(FIELD_NAMES):
             missing = sorted(set(FIELD_NAMES) - set(fields))
             raise ParameterError(f"ensemble: missing field {missing[0]!r} and no base set")
@@ -140,7 +174,11 @@ class Ensemble:
                    base: ParameterSet | None = None) -> Ensemble:
         """From a DataFrame with one column per parameter (`layout(n).columns` names:
         `m_L_lo_1`, ..., `Ps`); absent columns come from `base`. An optional `name` column
-        names the members. Factor tables like subjects.csv go through `from_factors`."""
+        names the members. Factor tables like subjects.csv go through `from_factors`.
+
+        Raises:
+            ParameterError: An unknown column, or a missing one without `base`.
+        """
         lay = layout(n)
         cols = [c for c in df.columns if c not in ("name", "subject", "group")]
         unknown = [c for c in cols if c not in lay.columns]
@@ -222,6 +260,7 @@ class Ensemble:
     # -- tables and Parquet ---------------------------------------------------------------
 
     def to_frame(self):
+        """A DataFrame: a `name` column, then one column per parameter."""
         import pandas as pd
 
         df = pd.DataFrame(self.values, columns=self.columns)
@@ -242,6 +281,12 @@ class Ensemble:
 
     @classmethod
     def read_parquet(cls, path: str | Path) -> Ensemble:
+        """An ensemble written by `to_parquet`.
+
+        Raises:
+            ParameterError: A missing or unreadable file, or columns that are not a
+                parameter table, naming the file.
+        """
         import pyarrow.parquet as pq
 
         path = Path(path)

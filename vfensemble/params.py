@@ -2,7 +2,7 @@
 
 A `ParameterSet` holds absolute values per fold (0 = left, 1 = right) × layer (0 = lower,
 1 = upper) × segment (0 = ventral/anterior ... n-1 = dorsal/posterior), in g, cm, ms.
-Damping is stored as damping ratios (thesis eqs. 4.2-4.4): b = 2 ζ √(m k), with ζ_open while
+Damping is stored as damping ratios (docs/model.md, eqs. 4.2-4.4): b = 2 ζ √(m k), with ζ_open while
 the segment's gap is open and ζ_closed while it is closed. A set given with explicit damping
 coefficients b is converted to the equivalent ratios (ζ_open = ζ_closed, no switching); when
 such a set's m or k is scaled later, b follows as √(m k).
@@ -104,7 +104,38 @@ def column_names(name: str, n: int) -> list[str]:
 
 @dataclass(frozen=True, eq=False)
 class ParameterSet:
-    """One parameter set of the n-segment body-cover family (absolute values, g/cm/ms)."""
+    """One parameter set of the n-segment body-cover family (docs/model.md, eqs. 3.1-3.5).
+
+    Absolute values in g, cm and ms; arrays are indexed [fold, layer, segment] with fold 0
+    left, 1 right, layer 0 lower, 1 upper, segment 0 ventral (anterior) ... n-1 dorsal.
+    The instance is frozen and every array read-only; `replace`, `scaled` and `mirrored`
+    return validated copies. Build one with `nominal`, `subject`, `preset` or `load_toml`.
+
+    Attributes:
+        m: Cover masses (g), shape (2, 2, n).
+        k: Body-cover stiffnesses (g/ms²), (2, 2, n).
+        kappa_s: Lower-upper coupling stiffnesses κ_s (g/ms²), (2, n).
+        kappa: Longitudinal chain stiffnesses κ (g/ms²), (2, 2, n + 1): index 0 ties
+            segment 1 to the anterior cartilage, index n segment n to the posterior one.
+        c: Collision stiffnesses (g/ms²), (2, 2, n).
+        d: Rest positions from the glottal axis (cm), (2, 2, n); negative rests across it.
+        zeta_open: Cover damping ratios while the segment is open (eqs. 4.2-4.3), (2, 2, n).
+        zeta_closed: Cover damping ratios while it is closed (eqs. 4.2-4.3), (2, 2, n).
+        m_body: Body masses (g), (2,).
+        k_body: Body stiffnesses (g/ms²), (2,).
+        zeta_body: Body damping ratios ζ2 (eq. 4.4), (2,).
+        L: Segment lengths along the glottis (cm), (n,).
+        w: Lower-mass depths in the flow direction (cm), (n,).
+        Ps: Subglottal pressure (g/(cm·ms²); 0.008 = 800 Pa).
+        body: "moving" (body-cover) or "fixed" (x_B ≡ 0: two-mass, multi-mass).
+        aero: "global" (one pressure, eqs. 3.6-3.8) or "segment" (one per segment).
+        name: A label carried into outputs.
+        meta: Provenance (subject id, reading options); not part of the model.
+
+    Raises:
+        ParameterError: A field of the wrong shape, a non-finite or out-of-range value, or
+            an unknown `body` or `aero`, named with its value.
+    """
 
     m: np.ndarray
     k: np.ndarray
@@ -151,16 +182,17 @@ class ParameterSet:
 
     @property
     def b_open(self) -> np.ndarray:
-        """Cover damping (g/ms) while open, b = 2 ζ_open √(m k) (thesis eq. 4.2)."""
+        """Cover damping (g/ms) while open, b = 2 ζ_open √(m k) (docs/model.md, eq. 4.2)."""
         return 2.0 * self.zeta_open * np.sqrt(self.m * self.k)
 
     @property
     def b_closed(self) -> np.ndarray:
+        """Cover damping (g/ms) while closed, b = 2 ζ_closed √(m k) (docs/model.md, eq. 4.3)."""
         return 2.0 * self.zeta_closed * np.sqrt(self.m * self.k)
 
     @property
     def b_body(self) -> np.ndarray:
-        """Body damping (g/ms), b_B = 2 ζ2 √(m_B k_B) (thesis eq. 4.3)."""
+        """Body damping (g/ms), b_B = 2 ζ2 √(m_B k_B) (docs/model.md, eq. 4.4)."""
         return 2.0 * self.zeta_body * np.sqrt(self.m_body * self.k_body)
 
     def replace(self, **changes: Any) -> ParameterSet:
@@ -186,6 +218,11 @@ class ParameterSet:
     @classmethod
     def from_vector(cls, vec: np.ndarray, n: int, body: Body = "moving",
                     aero: Aero = "global", name: str = "") -> ParameterSet:
+        """The set whose `to_vector()` is `vec` (column order of `layout(n)`).
+
+        Raises:
+            ParameterError: `vec` does not hold `layout(n).size` values.
+        """
         lay = layout(n)
         vec = np.asarray(vec, dtype=np.float64)
         if vec.shape != (lay.size,):
@@ -316,11 +353,18 @@ def zeta_from_b(b: np.ndarray, m: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 
 def nominal(aero: Aero = "global", body: Body = "moving") -> ParameterSet:
-    """Wei's seven-mass nominal set (thesis eq. 3.10, after Story & Titze 1995).
+    """Wei's seven-mass nominal set (docs/model.md, eq. 3.10, after Story & Titze 1995).
 
     Damping is given there as coefficients (b_lo 1.9e-3, b_up 1.6e-3, b_B 0.0283 g/ms),
     i.e. ζ ≈ 0.4 for the cover and ζ2 ≈ 0.2 for the body, without open/closed switching.
     Collision stiffness c = 3 k of each layer.
+
+    Args:
+        aero: The pressure model, "global" or "segment" (docs/model.md, eqs. 3.6-3.8).
+        body: "moving" (the seven-mass model) or "fixed" (the multi-mass model).
+
+    Returns:
+        The set, n = 3 segments, named "nominal".
     """
     n = 3
     m = np.full((2, 2, n), NOMINAL_M)
@@ -341,11 +385,22 @@ def nominal(aero: Aero = "global", body: Body = "moving") -> ParameterSet:
 
 
 def apply_q(ps: ParameterSet, q_right: float = 1.0, q_left: float = 1.0) -> ParameterSet:
-    """Frequency-scaling asymmetry of thesis eq. 2.18 (Steinecke & Herzel 1995).
+    """Frequency-scaling asymmetry of docs/model.md, eq. 2.18 (Steinecke & Herzel 1995).
 
     Every mass of fold α is divided by Q_α and every stiffness (k, κ_s, κ, c, k_B)
     multiplied by it, so the fold's natural frequencies scale by Q_α; damping ratios are
     kept, hence b = 2ζ√(mk) is unchanged, as in the paper's constant r.
+
+    Args:
+        ps: The set to detune.
+        q_right: Q of the right fold (> 0; 1 leaves it unchanged).
+        q_left: Q of the left fold (> 0).
+
+    Returns:
+        A new set; `meta` records both factors.
+
+    Raises:
+        ParameterError: A factor that is not a finite number > 0.
     """
     for q, name in ((q_right, "q_right"), (q_left, "q_left")):
         if not (math.isfinite(q) and q > 0):
@@ -431,9 +486,24 @@ PRESETS = ("two-mass", "two-mass-c-g", "three-mass", "multi-mass", "seven-mass")
 
 def preset(name: str, q: float = 1.0, Ps: float | None = None,
            aero: Aero | None = None) -> ParameterSet:
-    """A classic model by name: two-mass (Steinecke & Herzel as written), two-mass-c-g (the
-    same with the seven-mass model's collision form, twice the paper's force), three-mass,
-    multi-mass, seven-mass (nominal)."""
+    """A classic model of the family by name (docs/model.md §1).
+
+    Args:
+        name: "two-mass" (Steinecke & Herzel 1995 as written), "two-mass-c-g" (the same
+            with the seven-mass model's collision form, twice the paper's force),
+            "three-mass" (Story & Titze 1995), "multi-mass" (Wurzbacher et al. 2006: the
+            nominal cover, body fixed) or "seven-mass" (the nominal set).
+        q: Right-fold detuning Q of eq. 2.18 (1: symmetric).
+        Ps: Subglottal pressure (g/(cm·ms²)); None keeps the model's own.
+        aero: The pressure model; None: "global".
+
+    Returns:
+        The preset's parameter set.
+
+    Raises:
+        ParameterError: An unknown `name` (the message lists the known ones) or an
+            invalid value.
+    """
     if name in ("two-mass", "two-mass-c-g"):
         ps = two_mass(q=q, aero=aero or "global",
                       collision="paper" if name == "two-mass" else "c-g")
@@ -482,6 +552,14 @@ def read_subjects(path: str | Path = SUBJECTS_CSV, errata: bool = True):
 
 
 def subject_ids(path: str | Path = SUBJECTS_CSV) -> list[str]:
+    """The subject ids of the Appendix A table, in its order (H1 ... U4).
+
+    Args:
+        path: The table; default the shipped `vfensemble/data/wei2012/subjects.csv`.
+
+    Raises:
+        ParameterError: An unreadable table or one without a `subject` column.
+    """
     return list(read_subjects(path).index)
 
 
@@ -495,6 +573,22 @@ def subject(subject_id: str, *, errata: bool = True, collision: CollisionReading
     (value) × nominal k of the layer (`collision="k"`, eq. 5.7) or (value) × 3k
     (`collision="3k"`, factor on nominal c); ζ_open/ζ_closed as tabulated; m_B, k_B nominal;
     body ζ2 = 0.2 (`body_damping="nominal"`, the printed b_B) or 0.4 ("printed", eq. 4.4).
+
+    Args:
+        subject_id: H1-H4 (healthy), P1-P2 (polyp), N1-N4 (nodules) or U1-U4 (unilateral
+            paralysis), case-insensitive.
+        errata: Apply the two corrections of `ERRATA` (False: the table as printed).
+        collision: How the `c` column is read: "k" or "3k" (docs/model.md §1).
+        body_damping: "nominal" (ζ2 = 0.2) or "printed" (ζ2 = 0.4).
+        aero: The pressure model, "global" or "segment".
+        path: The table; default the shipped one.
+
+    Returns:
+        The subject's set (n = 3, body moving), named by its id, the reading in `meta`.
+
+    Raises:
+        ParameterError: An unknown id (the message lists the known ones) or an invalid
+            option or table.
     """
     df = read_subjects(path, errata=errata)
     known = {str(s).upper(): s for s in df.index}
@@ -622,6 +716,16 @@ def load_toml(path: str | Path) -> ParameterSet:
     `m = 0.9`, `k_R = [1.1, 1.0, 1.0]`, `d_L_up_2 = 0.018`, `kappa_R_lo_4 = 2.2`, `Ps = 0.01`.
     A list broadcasts over the remaining axes (e.g. segments). Values are numbers (a
     boolean is not), `n` an integer; `check_plausible` refuses what cannot be a larynx.
+
+    Args:
+        path: The TOML file.
+
+    Returns:
+        The parameter set (named by `name`, else by its base).
+
+    Raises:
+        ParameterError: Unreadable TOML, an unknown key or selector, a value of the wrong
+            type or shape, or one outside its physical range, naming the file, key and value.
     """
     from .io import read_toml
 
@@ -697,8 +801,16 @@ def resolve_base(name: str, where: str = "base") -> ParameterSet:
 
 
 def to_toml(ps: ParameterSet, info: dict[str, Any] | None = None) -> str:
-    """A TOML text that `load_toml` reads back to the same set (absolute values), with the
-    factors on nominal under [info] for people (seven-mass sets)."""
+    """A TOML text that `load_toml` reads back to the same set (absolute values).
+
+    Args:
+        ps: The set to write.
+        info: Extra `[info]` entries (provenance such as a tune's factors on nominal);
+            `load_toml` ignores them.
+
+    Returns:
+        The TOML document as a string.
+    """
     lines = [f'name = "{ps.name}"', f'body = "{ps.body}"', f'aero = "{ps.aero}"', "",
              "[absolute]", f"n = {ps.n}"]
     for k in FIELD_NAMES:

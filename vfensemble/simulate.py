@@ -30,7 +30,26 @@ MAX_STEPS = 2**31 - 2  # the kernel counts steps in 32-bit integers
 
 @dataclass
 class SimulationResult:
-    """Trajectories of N members: observed edges and, on request, states and aerodynamics."""
+    """Trajectories of N members: observed edges and, on request, states and aerodynamics.
+
+    Attributes:
+        time_ms: Sample times (ms), (samples,), t = s / fs_hz.
+        edges: The camera's signals (docs/model.md §2) in cm, (N, samples, 2n): left fold
+            ventral..dorsal, then right; right fold positive, left negative.
+        channels: The 2n channel names (`left_ventral`, ..., `right_dorsal` for n = 3).
+        diverged: (N,) True where a member turned non-finite or left |x| <= bound_cm.
+        diverged_at_ms: (N,) the time it did so, NaN where it did not.
+        ensemble: The members simulated.
+        dt_ms: The RK4 step (ms).
+        fs_hz: The output rate (Hz).
+        states: With `states=True`: (N, samples, S) positions then velocities (cm, cm/ms),
+            named by `state_names`; else None.
+        state_names: Names of the state columns.
+        aero: With `aero=True`: (N, samples, 3n + 3) glottal areas (cm²), pressures
+            (g/(cm·ms²)) and flow (cm³/ms), named by `aero_names`; else None.
+        aero_names: Names of the aerodynamic columns.
+        final_state: (N, S) the state at the last step (to continue a run as `y0`).
+    """
 
     time_ms: np.ndarray  # (samples,)
     edges: np.ndarray  # (N, samples, 2n), cm, left fold then right, right positive
@@ -50,7 +69,7 @@ class SimulationResult:
         return self.edges.shape[0]
 
     def waveform(self, i: int = 0, source: str = "") -> Waveform:
-        """Member i in the project's waveform format (cm)."""
+        """Member i as a `Waveform` (cm), ready for `analyze` or `write_waveform`."""
         source = source or f"vfensemble simulate: {self.ensemble.names[i]}"
         return Waveform(self.time_ms.copy(), self.edges[i].copy(), list(self.channels),
                         self.fs_hz, "cm", source, {"dt_ms": self.dt_ms})
@@ -118,8 +137,12 @@ def iter_chunks(params: ParameterSet | Sequence[ParameterSet] | Ensemble, *,
                 progress: bool = True) -> Iterator[tuple[slice, SimulationResult]]:
     """Yield (member slice, result of that chunk): one kernel launch per chunk.
 
-    Memory stays bounded by the budget for any N when the caller reduces each chunk.
-    `progress` draws a members/s bar on stderr, only on a terminal and for runs over 1 s.
+    Memory stays bounded by the budget for any N when the caller reduces each chunk (keep
+    what you need of each `SimulationResult` and drop the rest). The arguments are those of
+    `simulate`; `chunk_members` fixes the chunk size instead of the budget.
+
+    Raises:
+        ParameterError: As `simulate`.
     """
     from .kernels import StateLayout, aero_names, run_chunk
 
@@ -163,11 +186,36 @@ def simulate(params: ParameterSet | Sequence[ParameterSet] | Ensemble, *,
              x0_body_cm: float = 0.0, bound_cm: float = 1.0,
              budget_mb: float = DEFAULT_BUDGET_MB, chunk_members: int | None = None,
              progress: bool = True) -> SimulationResult:
-    """Integrate every member; returns the whole result in memory.
+    """Integrate every member with fixed-step RK4 (docs/model.md, eqs. 3.1-3.8), in memory.
 
     Members that turn non-finite or leave |x| <= bound_cm are flagged `diverged` with the
     time and stop; the others are untouched. For ensembles whose full output would not fit
-    the budget, reduce chunk by chunk with `iter_chunks` instead.
+    the budget, reduce chunk by chunk with `iter_chunks` instead. The first call for a
+    (n, body, aero) compiles its kernel (seconds; cached on disk across runs).
+
+    Args:
+        params: One set, a sequence of sets of the same model, or an `Ensemble`.
+        duration_ms: Simulated time (ms); outputs at t = 0, 1/fs_hz, ... < duration_ms.
+        dt_ms: RK4 step (ms); None: 0.01 ms (docs/readings.md, "Choosing dt"). Must divide
+            the output period 1000 / fs_hz a whole number of times.
+        fs_hz: Output rate (Hz), the camera's (default 2000, the thesis' system).
+        states: Also keep every state variable (memory: S = 4(2n + 1) values per sample).
+        aero: Also keep the glottal areas, pressures and flow.
+        y0: (N, S) initial states; None: the thesis' start (`x0_cover_cm`, `x0_body_cm`).
+        x0_cover_cm: Initial displacement of every cover mass (cm), at rest.
+        x0_body_cm: Initial displacement of the body masses (cm).
+        bound_cm: A member whose |x| exceeds this (cm) stops as diverged.
+        budget_mb: Memory for one launch's outputs (MB); larger runs are chunked.
+        chunk_members: Members per launch (None: from `budget_mb`).
+        progress: A members/s bar on stderr (only on a terminal and for runs over 1 s).
+
+    Returns:
+        The trajectories of every member, in input order.
+
+    Raises:
+        ParameterError: A non-positive duration, step or rate, a step that does not divide
+            the output period, a `y0` of the wrong shape or not finite, sets of different
+            models, or a full output larger than `budget_mb` (use `iter_chunks`).
     """
     ens = as_ensemble(params)
     dt = DEFAULT_DT_MS if dt_ms is None else float(dt_ms)
