@@ -1,4 +1,4 @@
-"""Calibration of the region (issue 11 sections 2 and 5): `tune` with its region on every
+"""Calibration of the region: `tune` with its region on every
 calibration twin (vfensemble/data/synthetic/calibration: sets not in the thesis, two per
 class, made at the tuning model's own RK4 step, 1 px noise), each from the nominal set, as
 the CLI's default `tune` with its region runs (the data-driven start, then the global search).
@@ -102,7 +102,7 @@ def main() -> None:
                    {"absolute": truth["params_absolute"]}), "tuned": res.best,
                    **({"parsimonious": reg.parsimonious} if reg.parsimonious else {})},
                    SETTLED if data_start else FINE), "region_members": reg.members,
-               # The profiles themselves (region.parquet's columns), for the README's plots.
+               # The profiles themselves (region.parquet's columns), for plots.
                "profile": {k: [v if isinstance(v, str) else float(v) for v in col]
                            for k, col in reg.frame()[["profile", "Q_lr", "Q_ap",
                                                       "delta_chi2", "reached"]].items()}}

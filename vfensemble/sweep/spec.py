@@ -39,7 +39,7 @@ Special axis keys (beside every parameter key):
 - `ap`, `ap_L`, `ap_R`: an anterior/posterior gradient g on both folds or one: segment i
   (0 ventral .. n-1 dorsal) of the fields in `fields` (default m and k) is multiplied by
   g^(i/(n-1) - 1/2), so that dorsal/ventral = g and Q^m_ap = Q^k_ap = max(g, 1/g)
-  (MODEL.md section 5, eq. 5.13) while the mean segment keeps its value.
+  (docs/model.md, eq. 5.13) while the mean segment keeps its value.
 
 `sampling = "prior"` draws every member from a population prior (`posterior.prior`) with a
 seeded NumPy Generator per shard and takes no axes: each member's drawn latent values, its
