@@ -90,6 +90,26 @@ def class_scores(probs: np.ndarray, truth: np.ndarray, base: np.ndarray) -> dict
             "mean_p_true": float((probs * onehot).sum(axis=1).mean())}
 
 
+def lookalike_waveforms(out: Path) -> Path:
+    """Twins (`twins.make_twin`, seed 2012 + index) of the look-alike sets, written to `out`
+    with their true (Q_lr, Q_ap) in the sidecar."""
+    from vfensemble.asymmetry import asymmetry_factors
+    from vfensemble.data import SYNTHETIC
+    from vfensemble.params import load_toml
+    from vfensemble.tuning.twins import make_twin
+    from vfensemble.waveform import write_waveform
+
+    out.mkdir(parents=True, exist_ok=True)
+    for i, toml in enumerate(sorted((SYNTHETIC / "lookalikes").glob("*.toml"))):
+        ps = load_toml(toml)
+        wf = make_twin(ps, 2012 + i)
+        q = asymmetry_factors(ps)
+        wf.meta.update({"Q_lr": float(q["Q_lr"]), "Q_ap": float(q["Q_ap"]),
+                        "class": "lookalike"})
+        write_waveform(wf, out, toml.stem, parquet=False)
+    return out
+
+
 def twins(est, folder: Path, region_rows: dict[str, dict] | None) -> list[dict]:
     clf = default_classifier()
     rows = []
@@ -104,7 +124,7 @@ def twins(est, folder: Path, region_rows: dict[str, dict] | None) -> list[dict]:
 
             f = asymmetry_factors(subject(csv.stem))
             q_true = (float(f["Q_lr"]), float(f["Q_ap"]))
-        true_class = str(clf.predict(q_true[0], q_true[1]).labels.ravel()[0])
+        true_class = str(np.atleast_1d(clf.predict(q_true[0], q_true[1]).labels)[0])
         t0 = time.perf_counter()
         post = posterior(wf, estimator=est)
         dt = time.perf_counter() - t0
@@ -181,12 +201,54 @@ def figure(res: dict, ev: dict, probs: np.ndarray, truth: np.ndarray, path: Path
     fig.savefig(path, dpi=110)
 
 
+def prior_figure(sweep: Path, path: Path) -> dict:
+    """The prior's implied distribution on the plane: the training population's members,
+    sustained ones by their plane class, the others grey; returns the numbers drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vfensemble.classify import CLASS_COLORS
+    from vfensemble.sweep.run import read_members
+
+    df = read_members(sweep)
+    fig, ax = plt.subplots(1, 2, figsize=(12, 5))
+    sus = df["sustained"].to_numpy()
+    sel = np.random.default_rng(0).random(len(df)) < min(1.0, 20000 / len(df))
+    ax[0].scatter(df.loc[sel & ~sus, "Q_lr"], df.loc[sel & ~sus, "Q_ap"], s=1, c="0.75",
+                  label=f"not sustained ({(~sus).mean():.0%})", rasterized=True)
+    for c in CANONICAL_CLASSES:
+        m = sel & sus & (df["label"].astype(str) == c).to_numpy()
+        ax[0].scatter(df.loc[m, "Q_lr"], df.loc[m, "Q_ap"], s=1,
+                      color=np.array(CLASS_COLORS[c]) / 255, label=c, rasterized=True)
+    ax[0].set(xlim=(1, 2.2), ylim=(1, 3.5), xlabel="Q_lr", ylabel="Q_ap",
+              title=f"Prior population on the plane ({len(df)} members, {sel.sum()} drawn)")
+    ax[0].legend(markerscale=8, fontsize=8)
+    bins = [np.linspace(1, 2.2, 25), np.linspace(1, 3.5, 26)]
+    h_all = np.histogram2d(df["Q_lr"], df["Q_ap"], bins=bins)[0]
+    h_sus = np.histogram2d(df.loc[sus, "Q_lr"], df.loc[sus, "Q_ap"], bins=bins)[0]
+    with np.errstate(invalid="ignore"):
+        frac = np.where(h_all >= 20, h_sus / h_all, np.nan)
+    im = ax[1].pcolormesh(bins[0], bins[1], frac.T, vmin=0, vmax=1, cmap="viridis")
+    fig.colorbar(im, ax=ax[1], label="fraction sustained (cells with >= 20 members)")
+    ax[1].set(xlabel="Q_lr", ylabel="Q_ap", title="Sustained fraction of the population")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    lab = df.loc[sus, "label"].astype(str)
+    return {"members": int(len(df)), "sustained_fraction": float(sus.mean()),
+            "class_mix_sustained": {c: float((lab == c).mean()) for c in CANONICAL_CLASSES},
+            "Q_lr_percentiles_5_50_95": np.percentile(df.loc[sus, "Q_lr"], [5, 50, 95]).tolist(),
+            "Q_ap_percentiles_5_50_95": np.percentile(df.loc[sus, "Q_ap"], [5, 50, 95]).tolist()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--heldout", type=Path, default=ROOT / "out" / "population_heldout")
     ap.add_argument("--json", type=Path,
                     default=ROOT / "benchmarks" / "results" / "posterior_calibration.json")
     ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "posterior_calibration.png")
+    ap.add_argument("--training", type=Path, default=ROOT / "out" / "population")
     args = ap.parse_args()
     est = load_estimator()
     df, sweep_s = heldout(args.heldout)
@@ -226,6 +288,8 @@ def main() -> None:
                c: class_scores(ev["probs"][truth == i], truth[truth == i], base)
                for i, c in enumerate(CANONICAL_CLASSES) if (truth == i).any()},
            "draws": DRAWS, "eval_s": eval_s}
+    print(json.dumps({k: res[k] for k in ("coverage", "mean_widths", "classes")}, indent=1),
+          flush=True)
     region_rows = {}
     rc = ROOT / "benchmarks" / "results" / "region_calibration.jsonl"
     if rc.exists():
@@ -237,6 +301,11 @@ def main() -> None:
     thesis = twins(est, SYNTHETIC_DIR, None)
     res["calibration_twins"] = cal
     res["thesis_twins"] = thesis
+    from vfensemble.kernels import init
+
+    init("cpu", None)
+    res["lookalike_twins"] = twins(est, lookalike_waveforms(ROOT / "out" / "lookalike_twins"),
+                                   None)
 
     def summary(rows: list[dict]) -> dict:
         with_prof = [r for r in rows if "profile" in r]
@@ -260,11 +329,16 @@ def main() -> None:
 
     res["calibration_twins_summary"] = summary(cal)
     res["thesis_twins_summary"] = summary(thesis)
+    res["lookalike_twins_summary"] = summary(res["lookalike_twins"])
+    if (args.training / "sweep.json").exists():
+        res["prior_population"] = prior_figure(args.training,
+                                               ROOT / "docs" / "posterior_prior.png")
     write_json_atomic(args.json, res)
     figure(res, ev, ev["probs"], truth, args.figure)
     print(json.dumps({k: res[k] for k in ("heldout", "coverage", "mean_widths", "classes",
                                           "calibration_twins_summary",
-                                          "thesis_twins_summary")}, indent=1))
+                                          "thesis_twins_summary",
+                                          "lookalike_twins_summary")}, indent=1))
 
 
 if __name__ == "__main__":

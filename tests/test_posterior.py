@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vfensemble.errors import SpecError
+from vfensemble.errors import SpecError, WaveformError
 from vfensemble.posterior.estimator import Mixture, credibility, hdr_threshold
 from vfensemble.posterior.observe import (
     FEATURES,
@@ -116,3 +116,89 @@ def test_hdr_credibility_of_draws_is_uniform():
     for a in (0.5, 0.8, 0.95):
         assert (cred < a).mean() == pytest.approx(a, abs=0.03)
     assert hdr_threshold(ld, 0.5)[0] > hdr_threshold(ld, 0.95)[0]
+
+
+PRIOR_SPEC = {"name": "p", "sampling": "prior", "prior": "population", "members": 6,
+              "seed": 3, "duration_ms": 317.0, "fs_hz": 2000.0, "tail_ms": 128.0,
+              "shard_members": 3}
+
+
+def test_prior_spec_refusals_name_the_field():
+    from vfensemble.sweep.spec import spec_from_mapping
+
+    spec = spec_from_mapping(dict(PRIOR_SPEC), "p.toml")
+    assert spec.n_shards == 2 and spec.prior == "population" and spec.axes == ()
+    bad = [({"axes": [{"key": "Q_R", "lo": 0.8, "hi": 1.0}]}, "remove the \\[\\[axes\\]\\]"),
+           ({"fs_hz": 4000.0}, "fs_hz = 4000 must be the camera's frame rate"),
+           ({"duration_ms": 200.0}, "duration_ms = 200 is shorter than the camera needs"),
+           ({"prior": "nope"}, "prior 'nope': no such file"),
+           ({"base": "H1"}, "builds its members on the nominal set")]
+    for change, msg in bad:
+        with pytest.raises(SpecError, match=msg):
+            spec_from_mapping({**PRIOR_SPEC, **change}, "p.toml")
+    # A grid spec's fingerprint does not change with the new field.
+    grid = spec_from_mapping({"axes": [{"key": "Q_R", "lo": 0.8, "hi": 1.0, "count": 2}]},
+                             "g.toml")
+    assert "prior" not in grid.to_dict() or grid.to_dict()["prior"] == ""
+
+
+def test_prior_shard_is_reproducible_and_holds_features(tmp_path):
+    from vfensemble.sweep.members import PRIOR_COLUMNS
+    from vfensemble.sweep.run import read_members, run_shard, run_sweep
+    from vfensemble.sweep.shards import shard_columns
+    from vfensemble.sweep.spec import spec_from_mapping
+
+    spec = spec_from_mapping(dict(PRIOR_SPEC), "p.toml")
+    a = run_shard(spec, 1).table
+    b = run_shard(spec, 1).table
+    assert list(a.columns) == shard_columns(spec)
+    assert a.equals(b)
+    assert a["member"].tolist() == [3, 4, 5]
+    assert set(PRIOR_COLUMNS) <= set(a.columns) and set(FEATURES) <= set(a.columns)
+    ok = a["sustained"].to_numpy()
+    assert np.isfinite(a.loc[ok, list(FEATURES)].to_numpy()).all()
+    assert np.isnan(a.loc[~ok, list(FEATURES)].to_numpy()).all()
+    run_sweep(spec, tmp_path / "s", progress=False)
+    df = read_members(tmp_path / "s")
+    assert len(df) == 6 and df.iloc[3:].reset_index(drop=True).equals(a)
+
+
+@pytest.fixture(scope="module")
+def twin():
+    from vfensemble.tuning.twins import CALIBRATION_DIR
+    from vfensemble.waveform import read_waveform
+
+    return read_waveform(CALIBRATION_DIR / "C_paralysis_1.csv")
+
+
+def test_posterior_of_a_twin_has_nested_regions_and_class_probabilities(twin):
+    from vfensemble.posterior import posterior
+
+    post = posterior(twin, samples=3000)
+    r50, r95 = post.regions[0.5], post.regions[0.95]
+    assert r95.q_lr[0] <= r50.q_lr[0] <= r50.q_lr[1] <= r95.q_lr[1]
+    assert r95.q_ap[0] <= r50.q_ap[0] <= r50.q_ap[1] <= r95.q_ap[1]
+    assert r95.pieces and sum(p["mass"] for p in r95.pieces) == pytest.approx(0.95, abs=0.05)
+    assert sum(post.class_probabilities.values()) == pytest.approx(1.0)
+    assert (post.samples >= 1.0 - post.mixture.eps).all()
+    d = post.to_dict()
+    assert set(d["regions"]) == {"0.5", "0.95"} and "population" in d["prior"]
+    # The same seed gives the same answer.
+    again = posterior(twin, samples=3000)
+    assert np.array_equal(post.samples, again.samples)
+
+
+def test_posterior_refuses_what_it_was_not_trained_for(twin):
+    from vfensemble.posterior import posterior
+
+    with pytest.raises(WaveformError, match="frame rate 4000 Hz; the posterior estimator "
+                                            "supports 2000 Hz only"):
+        posterior((twin.data, 4000.0))
+    with pytest.raises(WaveformError, match="300 frames .* supports 512 frames"):
+        posterior((twin.data[:300], 2000.0))
+    with pytest.raises(WaveformError, match="outside the .* of the training population"):
+        posterior((twin.data * 100.0, 2000.0))
+    with pytest.raises(WaveformError, match="no first harmonic"):
+        posterior((np.zeros((512, 6)), 2000.0))
+    long = posterior((np.concatenate([twin.data, twin.data[:100]]), 2000.0), samples=500)
+    assert any("first 512 of 612 frames" in n for n in long.notes)

@@ -8,7 +8,8 @@ The training set is every sustained member of the sweep (a member that does not 
 has no waveform to see; the sustained fraction is reported) and its mirror image (left and
 right folds exchanged: the same (Q_lr, Q_ap), `observe.mirror_features`). 5 % of the
 members (by member id, both images) are the validation set that picks the epoch kept.
-Reproducible: torch and NumPy seeded, 2 threads; the time is written in the .json.
+Reproducible: torch and NumPy seeded, 2 threads; the time is written in the .json. Also
+writes the predictive check's bank (`<name>_bank.npz`, `posterior.check.build_bank`).
 """
 
 from __future__ import annotations
@@ -152,6 +153,18 @@ def main() -> None:
     (args.out / f"{args.name}.json").write_text(json.dumps(meta, indent=1) + "\n")
     print(f"trained on {meta['training_rows']} rows in {train_s:.0f} s; best validation "
           f"NLL {best:.4f}; wrote {args.out / args.name}.npz")
+    write_bank(args.sweep, args.out, args.name)
+
+
+def write_bank(sweep: Path, out: Path, name: str) -> None:
+    """The predictive check's bank (`posterior.check`): member ids and projected features
+    of 30000 training patients."""
+    from vfensemble.posterior.check import build_bank
+    from vfensemble.posterior.estimator import load_estimator
+
+    arrays, meta = build_bank(sweep, load_estimator(str(out / f"{name}.npz")))
+    np.savez_compressed(out / f"{name}_bank.npz", **arrays)
+    (out / f"{name}_bank.json").write_text(json.dumps(meta, indent=1) + "\n")
 
 
 if __name__ == "__main__":

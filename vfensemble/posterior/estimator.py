@@ -61,7 +61,8 @@ class Mixture:
         return np.where(inside, out, -np.inf)
 
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """n draws (N, n, 2) in (Q_lr, Q_ap) from every row's mixture."""
+        """n draws (N, n, 2) in (Q_lr, Q_ap) from every row's mixture; the mixture's sliver
+        below 1 (t < log ε, no factor is below 1) is put on Q = 1."""
         rows, k = self.weights.shape
         cum = np.cumsum(self.weights, axis=1)
         u = rng.random((rows, n))
@@ -70,7 +71,7 @@ class Mixture:
         ch = np.take_along_axis(self.chol, comp[..., None, None], axis=1)  # (N, n, 2, 2)
         z = rng.standard_normal((rows, n, 2))
         t = mu + np.einsum("nsij,nsj->nsi", ch, z)
-        return 1.0 - self.eps + np.exp(t)
+        return np.maximum(1.0, 1.0 - self.eps + np.exp(t))
 
 
 @dataclass(frozen=True)
