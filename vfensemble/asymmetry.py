@@ -77,10 +77,20 @@ def factors_from_arrays(m: np.ndarray, k: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def asymmetry_factors(source: Any) -> dict[str, np.ndarray]:
-    """The six factors (eqs. 5.11-5.14) of a ParameterSet, an Ensemble, or anything with
-    `m` and `k` items/attributes of shape (..., 2, 2, n).
+    """The six asymmetry factors of docs/model.md, eqs. 5.11-5.14.
 
-    A ParameterSet gives 0-d arrays (use float()); an Ensemble of N members gives (N,).
+    Args:
+        source: A `ParameterSet`, an `Ensemble`, or anything with `m` and `k` items or
+            attributes of shape (..., 2, 2, n) (absolute cover masses and body-cover
+            stiffnesses, indexed fold, layer, segment).
+
+    Returns:
+        `Qm_lr`, `Qk_lr`, `Q_lr`, `Qm_ap`, `Qk_ap`, `Q_ap` (dimensionless, >= 1): 0-d
+        arrays for a `ParameterSet` (use float()), (N,) for an `Ensemble` of N members,
+        the leading shape of `m` otherwise.
+
+    Raises:
+        ParameterError: A source without `m` and `k`, or values that are not positive.
     """
     if hasattr(source, "m") and hasattr(source, "k") and not isinstance(source, dict):
         return factors_from_arrays(source.m, source.k)

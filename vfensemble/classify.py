@@ -133,7 +133,24 @@ class LeaveOneOut:
 
 @dataclass(frozen=True)
 class PlaneClassifier:
-    """Regularized QDA on (log Q_lr, log Q_ap); build with `PlaneClassifier.fit`."""
+    """Regularized QDA on (log Q_lr, log Q_ap); build with `PlaneClassifier.fit`.
+
+    The method, and why, is in the module docstring; `default_classifier()` is the one fitted
+    to the thesis subjects. Points are (Q_lr, Q_ap) of docs/model.md, eqs. 5.11-5.14
+    (dimensionless, >= 1); evaluation broadcasts over any shape of points.
+
+    Attributes:
+        classes: Class names, in the order of every per-class axis.
+        means: (K, 2) class means in log Q.
+        covariances: (K, 2, 2) regularized class covariances in log Q.
+        log_priors: (K,) log prior per class (equal by default).
+        alpha: Shrinkage of each class covariance towards the pooled one (0..1).
+        ridge: Added to every covariance's diagonal (log units²).
+        train_q_lr: Q_lr of the training points.
+        train_q_ap: Q_ap of the training points.
+        train_labels: Their labels.
+        train_names: Their names.
+    """
 
     classes: tuple[str, ...]
     means: np.ndarray  # (K, 2) in log Q
@@ -151,7 +168,23 @@ class PlaneClassifier:
             labels: Sequence[str], *, names: Sequence[str] | None = None,
             alpha: float = DEFAULT_ALPHA, ridge: float = DEFAULT_RIDGE,
             classes: Sequence[str] | None = None) -> PlaneClassifier:
-        """Fit to labeled points (Q_lr, Q_ap >= 1, dimensionless)."""
+        """Fit to labeled points.
+
+        Args:
+            q_lr: Q_lr of each point (>= 1).
+            q_ap: Q_ap of each point (>= 1).
+            labels: One class label per point.
+            names: One name per point (default `point0`, ...).
+            alpha: Shrinkage of each class covariance towards the pooled one, in [0, 1].
+            ridge: Added to every covariance's diagonal (> 0, log units²).
+            classes: Class order (default: healthy, nodule, polyp, paralysis, then others
+                alphabetically, as present).
+
+        Raises:
+            ClassifierError: Points below 1 or not finite, a label count that differs
+                from the point count, fewer than 2 classes, a class without points, a
+                label that is not a class, or `alpha`, `ridge` out of range.
+        """
         z = _log_points(q_lr, q_ap, "training points")
         labels = np.asarray([str(x) for x in labels], dtype=object)
         if labels.shape != (len(z),):
@@ -232,7 +265,16 @@ class PlaneClassifier:
         return np.exp(self.log_posterior(q_lr, q_ap))
 
     def predict(self, q_lr: Any, q_ap: Any) -> Prediction:
-        """Labels, confidence (largest posterior) and margin for every point."""
+        """Labels, confidence (largest posterior) and margin for every point.
+
+        Args:
+            q_lr: Q_lr values, any shape (broadcast against `q_ap`).
+            q_ap: Q_ap values.
+
+        Returns:
+            The `Prediction`, its arrays of the broadcast shape (probabilities with a
+            last axis of K).
+        """
         logp = self.log_posterior(q_lr, q_ap)
         top = np.argmax(logp, axis=-1)
         lp_top = np.take_along_axis(logp, top[..., None], -1)[..., 0]
@@ -395,8 +437,21 @@ def read_points_csv(path: str | Path, require_label: bool = False):
 def default_classifier(extra_sets: Sequence[tuple[Any, str]] = (),
                        extra_points: Any = None, *, alpha: float = DEFAULT_ALPHA,
                        ridge: float = DEFAULT_RIDGE) -> PlaneClassifier:
-    """Fitted to the 14 thesis subjects, plus labeled parameter sets `(set, label)` and
-    labeled points (a DataFrame with Q_lr, Q_ap, label[, name], e.g. `read_points_csv`)."""
+    """The plane classifier fitted to the 14 thesis subjects and any extra training data.
+
+    Args:
+        extra_sets: Labeled parameter sets `(ParameterSet, label)` added to the subjects.
+        extra_points: Labeled points added too: a DataFrame with `Q_lr`, `Q_ap`, `label`
+            and optionally `name` (e.g. from `read_points_csv`).
+        alpha: Covariance shrinkage (module docstring; 0.5, fixed a priori).
+        ridge: Covariance ridge in log units².
+
+    Returns:
+        The fitted `PlaneClassifier`.
+
+    Raises:
+        ClassifierError: As `PlaneClassifier.fit`.
+    """
     q_lr, q_ap, labels, names = subject_points()
     q_lr, q_ap = list(q_lr), list(q_ap)
     if extra_sets:
@@ -416,7 +471,18 @@ def default_classifier(extra_sets: Sequence[tuple[Any, str]] = (),
 
 
 def classify(source: Any, classifier: PlaneClassifier | None = None) -> Prediction:
-    """Classify a ParameterSet, an Ensemble or anything `asymmetry_factors` takes."""
+    """Classify parameter sets on the asymmetry plane (`vf.classify_params`).
+
+    Args:
+        source: A `ParameterSet`, an `Ensemble`, or anything `asymmetry_factors` takes.
+        classifier: The classifier; None: `default_classifier()`.
+
+    Returns:
+        The `Prediction` of each set's (Q_lr, Q_ap): arrays of shape (N,) (1 for a set).
+
+    Raises:
+        ParameterError: A source without masses and stiffnesses.
+    """
     clf = classifier if classifier is not None else default_classifier()
     q = asymmetry_factors(source)
     return clf.predict(np.atleast_1d(q["Q_lr"]), np.atleast_1d(q["Q_ap"]))

@@ -36,7 +36,20 @@ def channel_names(n: int) -> list[str]:
 
 @dataclass
 class Waveform:
-    """Edge waveforms of both folds: `data` is (samples, channels), `time_ms` (samples,)."""
+    """Edge waveforms of both folds, as `simulate` and `extract` produce them.
+
+    Attributes:
+        time_ms: Sample times (ms), (samples,), evenly spaced at 1000 / fs_hz.
+        data: Signed lateral edge positions, (samples, channels), in `units`: right fold
+            positive, left fold negative (docs/model.md §2).
+        channels: Column names, left fold first then right, each ventral to dorsal
+            (`channel_names(n)`).
+        fs_hz: Sample rate (Hz).
+        units: "cm", "mm" or "px".
+        source: Provenance (which simulation, video or file).
+        meta: Further sidecar entries (e.g. `pixel_cm`, `dt_ms`).
+        path: The file it was read from, if any (errors name it).
+    """
 
     time_ms: np.ndarray
     data: np.ndarray
@@ -49,12 +62,15 @@ class Waveform:
 
     @property
     def n_segments(self) -> int:
+        """Segments per fold (channels / 2)."""
         return len(self.channels) // 2
 
     def channel(self, name: str) -> np.ndarray:
+        """The samples of channel `name`, (samples,)."""
         return self.data[:, self.channels.index(name)]
 
     def to_frame(self):
+        """A DataFrame: `time_ms`, then one column per channel."""
         import pandas as pd
 
         df = pd.DataFrame(self.data, columns=self.channels)
@@ -62,12 +78,25 @@ class Waveform:
         return df
 
     def sidecar(self) -> dict[str, Any]:
+        """The JSON sidecar's mapping: `fs_hz`, `units`, `source` and `meta`."""
         return {"fs_hz": self.fs_hz, "units": self.units, "source": self.source, **self.meta}
 
 
 def write_waveform(wf: Waveform, out_dir: str | Path, stem: str = "signals", *,
                    csv: bool = True, parquet: bool = True, sidecar: bool = True) -> list[Path]:
-    """Write `stem.csv`, `stem.parquet` and `stem.json` into `out_dir`, each atomically."""
+    """Write `stem.csv`, `stem.parquet` and `stem.json` into `out_dir`, each atomically.
+
+    Args:
+        wf: The waveform.
+        out_dir: An existing folder.
+        stem: File name without suffix.
+        csv: Write the CSV (10 significant digits).
+        parquet: Write the Parquet file.
+        sidecar: Write the JSON sidecar (`Waveform.sidecar()`).
+
+    Returns:
+        The paths written, in that order.
+    """
     out_dir = Path(out_dir)
     df = wf.to_frame()
     written = []
@@ -173,6 +202,17 @@ def read_waveform(path: str | Path, min_cycles: float = 2.0, *,
     not move), fewer than `min_cycles` cycles of the fundamental (short-clip f0 estimate of
     the channel with the largest excursion), fewer than MIN_ROWS rows, a sample rate outside
     FS_RANGE_HZ, an edge beyond EDGE_LIMIT, a sidecar `fs_hz` that is not a number.
+
+    Args:
+        path: A `.csv` or `.parquet` file with `time_ms` and the channel columns.
+        min_cycles: Fewest cycles of the fundamental a file must hold (0: no check).
+        constant_ok: Accept constant channels as long as one channel moves.
+
+    Returns:
+        The waveform, with `path` set.
+
+    Raises:
+        WaveformError: Any of the failures above, in one line naming file, column and row.
     """
     import pandas as pd
 

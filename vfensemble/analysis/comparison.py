@@ -36,7 +36,7 @@ def _as_array(x: Waveform | np.ndarray, fs_hz: float | None) -> tuple[np.ndarray
 
 
 def peak_to_peak_h(data: np.ndarray, fs_hz: float, f0_hz: float) -> np.ndarray:
-    """h per channel (thesis eq. 4.6) of `data` (samples, channels), cycles at the minima of
+    """h per channel (docs/model.md, eq. 4.6) of `data` (samples, channels), cycles at the minima of
     the summed channel (cycles of length 1/f0); NaN when fewer than one complete cycle."""
     data = np.asarray(data, dtype=np.float64)
     # Cycle reference: the channel with the largest excursion, sign-corrected so that its
@@ -51,16 +51,34 @@ def error_variables(exp: Waveform | np.ndarray, model: Waveform | np.ndarray,
                     fs_hz: float | None = None, *, n_fft: int | None = None,
                     window: str = "rect", fmin_hz: float = 50.0, max_lag: int | None = None,
                     aligned: bool = True, peak_fraction: float = 0.2) -> dict[str, Any]:
-    """f̃ (Hz), h̃ and Ã per channel (the waveform's units) of docs/model.md §4.
+    """The thesis' error variables f̃ (Hz), h̃ and Ã per channel (docs/model.md §4).
 
-    `exp` is (samples, channels) or a Waveform; `model` (samples, channels), (members,
-    samples, channels) or a Waveform, at the same sampling rate. With `aligned` the model is
-    shifted onto the experiment first (one delay for all channels) and both are compared on
-    their common samples; `n_fft` (128 or 512 in the thesis) crops or zero-pads that window;
-    `peak_fraction` as in `align` (0: the largest correlation, not the first peak).
-    Returns arrays with the model's leading shape: `f_tilde_hz` (...), `h_tilde` (..., C),
-    `a_tilde` (..., C), `delay_ms` (...), and the features of both sides
-    (`exp_f0_hz`, `exp_a0`, `exp_h`, `model_f0_hz`, `model_a0`, `model_h`).
+    Experiment minus model, after aligning the model onto the experiment with one delay for
+    all channels (docs/model.md §3).
+
+    Args:
+        exp: (samples, channels) array or a `Waveform`.
+        model: (samples, channels), (members, samples, channels) or a `Waveform`, at the
+            experiment's sampling rate and in its units.
+        fs_hz: Sampling rate (Hz); needed when neither input is a `Waveform`.
+        n_fft: Crop or zero-pad the compared window to this length (128 in the thesis'
+            coarse stage, 512 in the fine one); None: the common samples as they are.
+        window: "rect" (the thesis' interpolated FFT) or "hann".
+        fmin_hz: Lowest fundamental searched (Hz).
+        max_lag: Largest alignment delay (samples); None: a quarter of the shorter signal.
+        aligned: Align first (False: compare from sample 0).
+        peak_fraction: As in `align`: the first correlation peak above this fraction of
+            the largest (0: the largest correlation).
+
+    Returns:
+        Arrays with the model's leading shape (...): `f_tilde_hz` (...), `h_tilde`
+        (..., C) and `a_tilde` (..., C) in the waveform's units, `delay_ms` (...), and
+        the features of both sides (`exp_f0_hz`, `exp_a0`, `exp_h`, `model_f0_hz`,
+        `model_a0`, `model_h`).
+
+    Raises:
+        ValueError: Different sampling rates or channel counts, an experiment that is not
+            2-D, or signals too short to align.
     """
     xe, fs_e = _as_array(exp, fs_hz)
     xm, fs_m = _as_array(model, fs_hz if fs_hz is not None else fs_e)

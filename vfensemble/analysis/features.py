@@ -82,10 +82,34 @@ def _regression_se(b: np.ndarray) -> float:
 def analyze(wf: Waveform, *, window_ms: float | None = None, n_fft: int | None = None,
             window: str = "rect", fmin_hz: float = 50.0, closed_fraction: float = 0.02
             ) -> dict[str, Any]:
-    """Features of `wf` as the features.json mapping (module docstring).
+    """The feature table of one waveform: what `vfensemble analyze` writes as features.json.
 
-    Also returns, under private keys starting with "_", the arrays the recording needs
-    (window slice, spectra, cycle boundaries).
+    Per channel the first harmonic by the interpolated FFT (docs/model.md, eqs. 5.1-5.4) or,
+    on a short clip, by the short-clip fit; per segment the cycle metrics; for the window
+    the regime and the left/right ratio (module docstring).
+
+    Args:
+        wf: The waveform (cm, mm or px; amplitudes come out in its units).
+        window_ms: Analyse only the last `window_ms` (the steady state); None: see `n_fft`.
+        n_fft: FFT length; without `window_ms` the last `n_fft` samples are analysed, a
+            shorter window is zero-padded. None: the whole file, unpadded.
+        window: "rect" (the thesis' scheme) or "hann".
+        fmin_hz: Lowest fundamental searched (Hz).
+        closed_fraction: A segment counts as closed where its gap is below this fraction
+            of its largest gap (cycle metrics).
+
+    Returns:
+        A JSON-ready mapping: `source`, `file`, `fs_hz`, `units`, `window`, `short_clip`,
+        `f0_hz` and `f0_uncertainty_hz` (of the whole glottis), `f0_method`, `channels`
+        (per channel: f0, its uncertainty, amplitude, phase, h), `noise_<units>`,
+        `segments` (per segment: cycle metrics), `cycles`, `regime`, `period`,
+        `lr_ratio`, and `unavailable` (feature -> why it could not be computed; those
+        features are None). Keys starting with "_" hold arrays for the recording (window
+        slice, spectra, cycle boundaries) and are not part of features.json.
+
+    Raises:
+        WaveformError: A window that does not fit the file, or a waveform whose every
+            channel is constant, naming the file.
     """
     from ..errors import WaveformError
 

@@ -333,12 +333,42 @@ def classify_regimes(edges: np.ndarray, fs_hz: float, diverged: np.ndarray | Non
                      max_period: int = 8, sub_min: float = 0.01, ratio_tol: float = 0.01,
                      line_fraction: float = 0.9, excess_max: float = 1.4,
                      fit_tol: float = 0.02, chunk: int = 2000) -> Regimes:
-    """Regime of each member of `edges` (members, samples, channels) (module docstring).
+    """The vibration regime of every member: damped, periodic, subharmonic, quasiperiodic,
+    irregular, diverged or unavailable (the rules: module docstring).
 
-    Pass the tail window only (e.g. the last 256 ms). `diverged` (members,) is the
-    simulation's flag. Channels are left fold first, then right (docs/model.md §2).
-    A window of fewer than `MIN_SAMPLES` samples gives `unavailable` for every member that
-    is not diverged.
+    Pass the tail window only (e.g. the last 256 ms). Channels are left fold first, then
+    right (docs/model.md §2). A window of fewer than `MIN_SAMPLES` samples gives
+    `unavailable` for every member that is not diverged.
+
+    Args:
+        edges: (members, samples, channels) or (samples, channels) edge positions, in any
+            length unit (`floor` is in the same unit).
+        fs_hz: Sample rate (Hz).
+        diverged: (members,) the simulation's divergence flags, or None.
+        damp_ratio: Sustained when the last third's peak-to-peak is at least this times the
+            middle third's (`sustained`).
+        floor: Smallest peak-to-peak that counts as vibration (edge units; 1e-4 cm).
+        max_abs: |edge| beyond which a member counts as diverged.
+        hysteresis: Of the peak-to-peak, for the Poincaré section's crossings.
+        tol: Relative tolerance of the period test.
+        max_period: Largest period k tested.
+        sub_min: Smallest subharmonic line (of the fundamental's amplitude) that confirms
+            a period k > 1.
+        ratio_tol: Relative tolerance of the left/right p:q ratio.
+        line_fraction: Power fraction in spectral lines above which unlocked folds are
+            quasiperiodic rather than irregular.
+        excess_max: The periodic fit's residual excess below which a noisy member is
+            periodic.
+        fit_tol: The periodic fit's allowance, as a fraction of the peak-to-peak.
+        chunk: Members processed at once (bounds memory).
+
+    Returns:
+        Per-member arrays (`Regimes`): `code` and `regime` (names), `period`, the
+        left/right ratio, each fold's cycle rate (Hz), the noise σ per channel (edge
+        units) and the quantities the rules used.
+
+    Raises:
+        ValueError: An odd number of channels (left and right must pair up).
     """
     edges = np.asarray(edges)
     if edges.ndim == 2:

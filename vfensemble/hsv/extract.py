@@ -45,7 +45,7 @@ def temporal_contrast(frames: np.ndarray, masks: np.ndarray) -> float:
 
 @dataclass
 class Extraction:
-    """Everything `extract` measured; arrays are per frame."""
+    """Everything `extract` measured; arrays are per frame (P probe points per fold)."""
 
     waveform: Waveform  # the six edge signals, signed, right fold positive
     area: np.ndarray  # (frames,) glottal area in `area_units`
@@ -79,19 +79,39 @@ def extract(video: str | os.PathLike, mask: str | os.PathLike | None = None, *,
             fractions: tuple[float, ...] = DEFAULT_FRACTIONS,
             segmenter: str = DEFAULT_SEGMENTER,
             model: str | os.PathLike | None = None) -> Extraction:
-    """Displacement waveforms of a high-speed video of the glottis.
+    """Edge waveforms and glottal area of a high-speed video of the glottis (docs/model.md §2).
 
-    `video`: an mp4/avi file, an image folder or a `.npy` array; `mask`: the same kinds (a
-    mask video is thresholded at grey > 128), used instead of the automatic segmentation.
-    `fps` overrides the `.meta` capture rate. `anterior`: top|bottom|left|right|auto;
-    `left_fold`: image-left|image-right (axis module). Calibration by `cm_per_px` or
-    `glottal_length_cm` (the fitted glottal length is that many cm); else pixels.
-    `fractions` of the glottal length from the anterior end (default ventral, medial,
-    dorsal at 25/50/75 %). `segmenter`: network (the U-Net of `network`, file `model`,
-    default the shipped one) or classical (`segment`); ignored with `mask`. Raises
-    `VideoError` for unusable input, when no frame shows a glottis, or when what the
-    segmenter found does not change between frames (`temporal_contrast` below
-    MIN_TEMPORAL_CONTRAST: not a vibrating glottis).
+    Per frame: segment the glottis, fit the glottal axis, and measure each fold's edge at
+    the probe points as its signed distance from the axis (right fold positive); where a
+    section is closed both edges sit at the contact position.
+
+    Args:
+        video: An mp4/avi file (a BAGLS `.meta` beside it gives the capture rate), a folder
+            of images, or a `.npy` array (frames, H, W).
+        mask: Glottis masks of the same kinds (a mask video is thresholded at grey > 128),
+            used instead of the automatic segmentation.
+        fps: Capture rate (frames/s); overrides the `.meta` (a container's own rate is
+            never trusted).
+        anterior: Which image side is anterior: "top", "bottom", "left", "right" or "auto".
+        left_fold: Which image side shows the patient's left fold: "image-left" or
+            "image-right" (it depends on the endoscope).
+        cm_per_px: Pixel scale (cm); without it and `glottal_length_cm`, units are px.
+        glottal_length_cm: Calibrate so that the fitted glottal length is this many cm.
+        axis_mode: "fixed" (one axis for the clip) or "per-frame" (one per frame).
+        fractions: Probe points as fractions of the glottal length from the anterior end
+            (default ventral, medial, dorsal at 25, 50 and 75 %).
+        segmenter: "network" (the shipped U-Net, or the ONNX file `model`) or "classical";
+            ignored with `mask`.
+        model: An ONNX glottis network to use instead of the shipped one.
+
+    Returns:
+        The `Extraction`: the waveform (2 × len(fractions) channels, cm or px), the area
+        per frame, the masks, axes and probe points, and what was assumed in `meta`.
+
+    Raises:
+        VideoError: Unusable input or options, no frame showing a glottis, or a segmented
+            region that does not change between frames (`temporal_contrast` below
+            `MIN_TEMPORAL_CONTRAST`: not a vibrating glottis).
     """
     if segmenter not in SEGMENTERS:
         raise VideoError(f"segmenter must be one of {', '.join(SEGMENTERS)}, got {segmenter!r}")

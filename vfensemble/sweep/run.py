@@ -206,13 +206,33 @@ def prepare_folder(spec: SweepSpec, out: str | Path, resume: bool) -> Prepared:
 def run_sweep(spec: SweepSpec, out: str | Path, *, resume: bool = False,
               workers: int | None = None, scheduler: str | None = None,
               threads: int | None = None, progress: bool = True) -> dict[str, Any]:
-    """Run every unfinished or damaged shard of `spec` into `out`; returns the summary
-    (sweep.json): timings, and the shards recomputed because they failed verification.
+    """Run every unfinished or damaged shard of `spec` into `out`.
 
-    `workers`: a Dask LocalCluster of that many processes; `scheduler`: the address of an
-    existing Dask cluster; neither: shards run in this process, one after another. Nothing
-    is written before the folder is checked and the cluster answers; the folder is locked
-    while the run writes (a second run on it raises LockError naming the first).
+    Nothing is written before the folder is checked and the cluster answers; the folder is
+    locked while the run writes. Every shard is verified against the spec before it is
+    trusted, so an interrupted or damaged sweep resumes to the table an uninterrupted run
+    gives.
+
+    Args:
+        spec: The sweep (`vfensemble.sweep.load_spec`).
+        out: The sweep folder: `spec.json`, `shards/shard-NNNNNN.parquet`, `sweep.json`.
+        resume: Continue a folder that holds this spec's shards (recompute damaged ones,
+            remove foreign and temporary files); False refuses a folder already in use.
+        workers: Run the shards on a Dask LocalCluster of that many processes.
+        scheduler: Run them on an existing Dask cluster at this address
+            (`tcp://HOST:PORT`); with neither, shards run here one after another.
+        threads: Taichi threads per process (None: the machine's default).
+        progress: A shards bar on stderr.
+
+    Returns:
+        The summary written as sweep.json: members, shards, timings (kernel, analysis, IO)
+        and the shards recomputed because they failed verification.
+
+    Raises:
+        SweepError: An `out` that is a file or not writable, a folder that holds another
+            spec (or this one, without `resume`), both `workers` and `scheduler`, or an
+            unreachable scheduler.
+        LockError: Another process holds the folder's lock (named in the message).
     """
     out = Path(out)
     check_folder(spec, out, resume)
