@@ -2,33 +2,11 @@
 
 Points are (Q_lr, Q_ap) of eqs. 5.11-5.14. The default training set is the 14 thesis
 subjects (Appendix A, errata applied) labeled by subjects.csv's `group`: healthy, nodule,
-polyp, paralysis. A user may add labeled parameter sets or labeled points and refit.
-
-Method: regularized quadratic discriminant analysis (Friedman 1989, "RDA") on
-z = (log Q_lr, log Q_ap). Why this, for 14 points:
-- log Q maps the healthy corner Q = 1 to the origin and makes the factors' ratio scale
-  additive; Q >= 1 always, so the log is defined everywhere on the plane.
-- The classes differ in spread along different axes (paralysis along Q_lr, nodules along
-  Q_ap, healthy tight near the origin), which a shared covariance (LDA) cannot express,
-  but 2-4 points per class cannot estimate a 2×2 covariance alone (polyp has 2 points:
-  a rank-1 scatter). So each class covariance is shrunk half-way (alpha = 0.5, fixed
-  a priori, not tuned on the data) towards the pooled within-class covariance, plus a
-  small ridge (0.01² in log units, about 1 % in Q) that keeps every covariance positive
-  definite.
-- Equal class priors: the thesis cohort is not an epidemiological sample.
-Leave-one-out on the 14 subjects: 10/14 (P1 -> nodule, N1 -> healthy, N2 -> polyp,
-U1 -> healthy). For the record, alpha = 0, 0.25, 0.5, 0.75, 1 give 9, 10, 10, 12, 11 of 14;
-picking alpha by that number would make the reported accuracy optimistic, so it stays 0.5.
-The result is a posterior probability for every class at any point, hence explicit
-regions with boundaries (where the two largest posteriors are equal, `margin` = 0) that
-can be evaluated on any grid. `confidence` is the largest posterior.
-Far from every training point the Gaussian tails decide, so labels there extrapolate:
-`PlaneClassifier.span()` is the region the training points span, and a point outside it is
-reported as extrapolated, its confidence being the tails' and not the data's. [choice] The
-span is the convex hull in (Q_lr, Q_ap) of the training points, their projections on the
-edges Q_lr = 1 and Q_ap = 1 of the plane and the corner (1, 1): Q = 1 is the absence of
-that asymmetry, so a point with less asymmetry in one direction than a subject is no
-extrapolation (no subject has Q_ap exactly 1, yet (1.25, 1.0) lies among U1-U4).
+polyp, paralysis; a user may add labeled parameter sets or points and refit. Method:
+regularized quadratic discriminant analysis on (log Q_lr, log Q_ap) with equal priors; a
+point outside the region the training points span (`PlaneClassifier.span()`) is reported as
+extrapolated. Why this method, its leave-one-out accuracy and the [choice] of the span:
+docs/analysis.md, "The plane classifier".
 """
 
 from __future__ import annotations
@@ -88,9 +66,10 @@ class PlaneGrid:
 
 @dataclass(frozen=True)
 class TrainingSpan:
-    """The region the training points span on the plane (module docstring): `hull`, the
-    vertices (Q_lr, Q_ap) of the convex hull of the points and their projections on the
-    edges Q = 1 (and (1, 1)), counter-clockwise, and the ranges it covers in Q_lr, Q_ap."""
+    """The region the training points span on the plane (docs/analysis.md, "The plane
+    classifier"): `hull`, the vertices (Q_lr, Q_ap) of the convex hull of the points and
+    their projections on the edges Q = 1 (and (1, 1)), counter-clockwise, and the ranges
+    it covers in Q_lr, Q_ap."""
 
     hull: np.ndarray
     q_lr_range: tuple[float, float]
@@ -135,9 +114,9 @@ class LeaveOneOut:
 class PlaneClassifier:
     """Regularized QDA on (log Q_lr, log Q_ap); build with `PlaneClassifier.fit`.
 
-    The method, and why, is in the module docstring; `default_classifier()` is the one fitted
-    to the thesis subjects. Points are (Q_lr, Q_ap) of docs/model.md, eqs. 5.11-5.14
-    (dimensionless, >= 1); evaluation broadcasts over any shape of points.
+    The method, and why: docs/analysis.md, "The plane classifier"; `default_classifier()`
+    is the one fitted to the thesis subjects. Points are (Q_lr, Q_ap) of docs/model.md,
+    eqs. 5.11-5.14 (dimensionless, >= 1); evaluation broadcasts over any shape of points.
 
     Attributes:
         classes: Class names, in the order of every per-class axis.
@@ -443,7 +422,7 @@ def default_classifier(extra_sets: Sequence[tuple[Any, str]] = (),
         extra_sets: Labeled parameter sets `(ParameterSet, label)` added to the subjects.
         extra_points: Labeled points added too: a DataFrame with `Q_lr`, `Q_ap`, `label`
             and optionally `name` (e.g. from `read_points_csv`).
-        alpha: Covariance shrinkage (module docstring; 0.5, fixed a priori).
+        alpha: Covariance shrinkage (0.5, fixed a priori: docs/analysis.md).
         ridge: Covariance ridge in log units².
 
     Returns:

@@ -2,83 +2,11 @@
 
 Input: the tail window of a simulation, edges (members, samples, channels) with the
 project's channel order (left fold first). Everything is numpy, vectorized over members and
-channels, and processed in chunks of members to bound memory.
-
-Measurement noise: a camera adds white noise (the shipped twins: 1
-pixel rms), which no noise-free tolerance survives. Its σ is estimated per channel from the
-data (`noise.noise_floor`: the median of the Hann periodogram) and every test below allows
-for it; on a noise-free simulation the estimate is the leakage between spectral lines and the
-results are those of the noise-free rules.
-
-Per member, in this order:
-
-1. `diverged`: flagged by the simulation, or a non-finite value, or |edge| > `max_abs`.
-   `unavailable` (code −1, not in `REGIMES`): the window is too short to judge (fewer than
-   `MIN_SAMPLES` samples), or the window is shorter than `MIN_CYCLES` cycles of `F_MIN_HZ`
-   (80 ms) and the member is sustained but its largest channel completes fewer than
-   `MIN_CYCLES` cycles in it (a period cannot be told from two cycles). In longer windows
-   such a member is judged as before (it does not vibrate at voice frequencies).
-2. `damped`: not `sustained` (the one definition of sustained vibration, `sustained`): the
-   largest channel peak-to-peak of the last third of the window, its noise removed, is below
-   `damp_ratio` × that of the middle third (the first third may still hold the start
-   transient; default 0.8: a limit cycle keeps ≈ 1, a decaying oscillation falls), or below
-   the absolute floor `floor` (default 1e-4, in the edges' units: 1 µm for cm) or
-   `NOISE_PTP` noise σ. Noise removal: each third's peak-to-peak scaled by
-   √(1 − σ²/variance), the fraction of its rms that is not noise.
-3. Poincaré section per channel: upward crossings of the channel's mid-range level (half
-   way between its minimum and maximum, on the steep flanks rather than near the kink of
-   closure), with hysteresis (a crossing counts only after the signal went below that level
-   − `hysteresis` × peak-to-peak,
-   default 0.25, so that ripples do not split a cycle). Each cycle gives its maximum
-   (parabolically refined sample maximum) and its duration (crossings interpolated
-   linearly). A channel has period k (k = 1..`max_period`, default 8) when the sequences of
-   maxima and durations repeat after k cycles within `tol` (default 5 % of the channel's
-   peak-to-peak, resp. of the mean cycle), for the smallest such k. The member's period is
-   the least common multiple over its vibrating channels. The tolerance absorbs sampling:
-   at 2000 Hz a 190 Hz cycle has ~10 samples, and the harmonics of the contact kink alias
-   (fs − m f0 is no multiple of f0), so the sampled maxima of a period-1 orbit wobble by
-   1-2 % of the peak-to-peak.
-   Noise the section cannot absorb: on a member whose noise is white (`noise.whiteness` ≥
-   `WHITE_MIN`: camera noise, not the continuum of an irregular orbit, 0.2-0.3 on the
-   noise-free nominal set, H2, N4, U1) and larger, over a difference of two maxima
-   (`NOISE_Z` √2 σ), than the tolerance on some vibrating channel, an aperiodic section
-   whose cycle maxima repeat within the tolerance widened by that much is judged again by
-   the periodic fit (`noise.periodic_residual`) at the largest channel's
-   fundamental f_c (its Hann line near the median cycle duration): a residual variance
-   within `excess_max` (default 1.4) times the residual's white-noise level plus
-   (`fit_tol` × noise-removed peak-to-peak)² per channel (default 2 %: the noise-free H3
-   leaves 2 %, the irregular sets 7-9 %) makes it period 1 with the folds locked 1:1;
-   otherwise, where a fold's largest channel shows cycles of under 0.6 or over 1.6 times
-   its median duration (crossings the noise made the section miss or split), each fold's
-   cycle rate is its largest channel's spectral line. (On 1 of 1000 noise-free members of
-   `bench_ensemble` whose continuum is white enough to take this path, a quasiperiodic
-   orbit whose folds share their strongest line becomes irregular.)
-   Measured excess ratios (`Regimes.periodic_excess`)
-   on the shipped 1-pixel twins: periodic sets 1.1-1.3, H2 1.6, N4 1.7.
-4. Spectral confirmation of a period k > 1: a line at a subharmonic j f_c / k (f_c the
-   cycle rate) of at least `sub_min` (default 1 %) of the amplitude at f_c, and above
-   `NOISE_Z` times the noise's amplitude per bin, in the Hann spectrum of the member's
-   largest channel; otherwise the member is periodic (period 1) (aliased harmonics of the
-   contact kink reach ~0.7 % near f_c/2 on synthetic tests).
-5. Left/right synchronisation p:q = f_L : f_R (cycle rates of each fold's largest channel),
-   the simplest ratio with p, q ≤ 8 within `ratio_tol` (default 1 %), else "unlocked".
-6. Regime: `periodic` (period 1 and 1:1), `subharmonic` (period k > 1 with locked folds,
-   or locked at p:q ≠ 1:1); otherwise (aperiodic channels or unlocked folds)
-   `quasiperiodic` when the folds are unlocked (their two incommensurate frequencies) and
-   the spectrum is made of lines (at least `line_fraction` of the power, default 0.9,
-   within ±2 bins of its 24 largest peaks), and `irregular` when it is
-   broadband or when locked folds move aperiodically (the nominal seven-mass set with
-   aero = global: bursts of a period-5 pattern between laminar phases, spectrum still 99.9 %
-   lines). Limit: a torus on which the folds stay locked is reported as irregular.
-
-Limits under noise: the line fraction counts the noise's power as not in lines, so a noisy
-quasiperiodic orbit may be called irregular; a subharmonic orbit under noise the section
-cannot absorb is reported irregular (U1's period 8 under 1 pixel: the fit confirms period 1
-only); a vibration whose peak-to-peak is below about `NOISE_PTP` σ cannot be told
-from the noise and is damped.
-Sampling artefact (not noise): H4, N1 and U3 (aero = global) are called irregular at
-2000 Hz, noise-free, because their sampled maxima wobble by 7-12 % of the peak-to-peak; at
-20 kHz they are periodic (wobble < 0.5 %), and so are their noisy twins here.
+channels, and processed in chunks of members to bound memory. Per member the result is one
+of `REGIMES` (diverged, damped, periodic, subharmonic, quasiperiodic, irregular) or
+`unavailable`; the rules in order (divergence, the one `sustained` rule, a Poincaré section
+that allows for camera noise, spectral confirmation of subharmonics, left/right locking),
+their thresholds and their measured limits: docs/analysis.md, "Vibration regimes".
 """
 
 from __future__ import annotations
@@ -311,7 +239,7 @@ def sustained(edges: np.ndarray, diverged: np.ndarray | None = None, *,
     channel's peak-to-peak of the last third of the window at least `ratio` × that of the
     middle third, at least `floor` (edge units; 1e-4 cm) and at least `NOISE_PTP` × the
     noise σ. `noise` (..., channels), the measurement noise σ in edge units
-    (`noise.noise_floor`), is removed from each peak-to-peak first (module docstring);
+    (`noise.noise_floor`), is removed from each peak-to-peak first (docs/analysis.md);
     None: noise-free (a simulation). Needs at least three samples.
     """
     x = np.asarray(edges, dtype=np.float64)
@@ -334,7 +262,7 @@ def classify_regimes(edges: np.ndarray, fs_hz: float, diverged: np.ndarray | Non
                      line_fraction: float = 0.9, excess_max: float = 1.4,
                      fit_tol: float = 0.02, chunk: int = 2000) -> Regimes:
     """The vibration regime of every member: damped, periodic, subharmonic, quasiperiodic,
-    irregular, diverged or unavailable (the rules: module docstring).
+    irregular, diverged or unavailable (the rules: docs/analysis.md, "Vibration regimes").
 
     Pass the tail window only (e.g. the last 256 ms). Channels are left fold first, then
     right (docs/model.md §2). A window of fewer than `MIN_SAMPLES` samples gives

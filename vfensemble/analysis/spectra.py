@@ -1,34 +1,10 @@
 """Amplitude spectra and the interpolated FFT (docs/model.md, eqs. 5.1-5.4).
 
-Conventions (numpy's DFT, X_k = Σ_n w(n) x(n) e^{−j2πkn/N}):
-
-- amplitude spectrum with the mean removed, A_k = 2|X_k| / Σw (Σw = N for the rectangular
-  window, the thesis' A_k = 2|X_k|/N; dividing by the window sum keeps amplitudes in signal
-  units for a Hann window and when the window is zero-padded), f_k = k fs / N.
-- barycenter scheme, rectangular window (thesis eqs. 5.1-5.4, after Ming & Kang 1996): with
-  peak bin k, δ = −A_{k−1}/(A_{k−1}+A_k) if A_{k−1} > A_{k+1} else A_{k+1}/(A_{k+1}+A_k);
-  f = (k+δ) fs/N, A = A_k πδ/sin(πδ), φ = φ_k − πδ(N−1)/N. The phase is docs/model.md's φ_k − πδ
-  (numpy's sign; the thesis' +πδ is the other convention) with the exact finite-N factor
-  (N−1)/N of the Dirichlet kernel. For a complex exponential all three are exact.
-- Hann window (periodic, w = ½ − ½cos 2πn/N): the main lobe is |W(d)| ≈ sinc(d)/(1−d²),
-  so with α = A_{k±1}/A_k for the larger neighbour, |δ| = (2α−1)/(α+1),
-  A = A_k (1−δ²) πδ/sin(πδ) and φ = φ_k − πδ (exact: the periodic Hann window is symmetric
-  about N/2). The sinc form of the kernel makes the Hann path approximate: for a complex
-  exponential, measured over 100-300 Hz at fs = 2000 Hz: N = 512, < 4e-13 relative in
-  frequency and < 2e-11 in amplitude; N = 128, < 5e-10 and < 5e-9.
-- Real tones: the negative-frequency image biases the rectangular scheme (docs/model.md §3: at
-  N = 512, fs = 2000 Hz, 100-300 Hz up to about 0.1 Hz, 0.3 % in amplitude, a few degrees in
-  phase; measured here on cosines with phase 0.7 rad: 0.017 Hz, 0.16 %, 0.7°; at N = 128:
-  0.74 Hz, 0.6 %, 8.5°). The Hann window's fast side-lobe decay shrinks that bias (N = 512:
-  < 2e-5 Hz and < 1e-5 relative amplitude; N = 128: < 0.003 Hz, < 5e-5).
-- Zero-padding: a window of L < N samples is padded to N. The N-point barycenter formulas
-  do not hold for a padded window, so the peak bin of the padded FFT is refined by maximising
-  the DTFT of the windowed samples within ±1 bin (golden section; exact for a complex
-  exponential, the same image bias as above for a real tone).
-- Too short: a window holding fewer than `min_cycles` (default 3) periods of its first
-  harmonic cannot resolve it (resolution fs/L; at 1.5-2.5 cycles the rectangular estimate is
-  off by 2-6 %): such results are flagged `too_short` and returned as NaN rather than as a
-  misleading number. Use `short_clip_f0` (f0.py) for such clips.
+Conventions: numpy's DFT, mean removed, A_k = 2|X_k| / Σw in the signal's units; the
+rectangular window is the thesis' barycenter scheme, a Hann window is offered beside it;
+a window holding fewer than `min_cycles` periods is flagged `too_short` and returns NaN.
+The formulas, the phase convention and the measured accuracy on tones: docs/analysis.md,
+"Spectra and the interpolated FFT".
 """
 
 from __future__ import annotations
