@@ -1,7 +1,8 @@
-"""tuning.rrd is readable in the viewer's dark theme: read back, the experiment's and the
-model's traces carry visible colours (no series is black), every region panel has its
-frame with ticks and axis names, and each profile has its threshold line with a label that
-states its value."""
+"""Recordings are readable in the viewer's dark theme. tuning.rrd, read back: the
+experiment's and the model's traces carry visible colours (no series is black), every
+region panel has its frame with ticks and axis names, and each profile has its threshold
+line with a label that states its value. analysis.rrd: the cycle starts are light and the
+spectra have a frame with frequency and amplitude ticks."""
 
 from __future__ import annotations
 
@@ -103,3 +104,20 @@ def test_the_threshold_is_drawn_and_labelled(rrd):
         assert label == [f"threshold {thr:.4g}"]
         line = _column(entities[f"{root}/threshold"], "LineStrips3D:labels")[0][0]
         assert "3.84" in line and "shortfall 11.1" in line
+
+
+def test_analysis_recording_is_readable(tmp_path):
+    from vfensemble import analyze, nominal, simulate
+    from vfensemble.recording.analysis import write_analysis
+
+    wf = simulate(nominal(aero="segment"), duration_ms=100, progress=False).waveform(0)
+    features = analyze(wf)
+    path = write_analysis(tmp_path / "analysis.rrd", wf, features, ["channel"], [["x"]])
+    entities = read_recording(path)
+    for seg in ("ventral", "medial", "dorsal"):
+        for row in _column(entities[f"/signals/{seg}/cycles"], "SeriesPoints:colors"):
+            assert all(luminance(rgb(v)) > 200 for v in row)
+    ticks = [t for row in _column(entities["/spectra/frame/ticks"], "Points3D:labels")
+             for t in row]
+    assert "Hz →" in ticks and "↑ amplitude (cm)" in ticks, ticks
+    assert "/spectra/left_medial/peak" in entities
