@@ -144,6 +144,7 @@ def _axes_frame(m) -> Frame:
                  unit_square=True)
 
 
+SUBJECT_RGB = (255, 255, 255)  # the thesis subjects: white, seen on the dark viewer and on cells
 TUNED_RGB = [(0, 114, 178), (213, 94, 0), (0, 158, 115), (204, 121, 167), (230, 159, 0)]
 
 
@@ -205,7 +206,7 @@ def write_maps_recording(path: str | Path, maps, members, *, regime_names: tuple
                    "classifier boundary")
         s = maps.subjects_inside()
         send_labelled_points(rec, "plane/overlay/subjects", frame, s["Q_lr"], s["Q_ap"],
-                             list(s["name"]), colors=[(0, 0, 0)])
+                             list(s["name"]), colors=[SUBJECT_RGB])
         _send_tuned(rec, frame, tuned or [])
         if maps.axes is not None:
             view_coordinates(rec, "axes")
