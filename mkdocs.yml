@@ -17,6 +17,7 @@ nav:
   - Tour: tour.md
   - Model: model.md
   - Tuning and the region: tuning.md
+  - The posterior of the plane: posterior.md
   - Analysis methods: analysis.md
   - Model readings and fidelity: readings.md
   - Extraction and segmentation: extraction.md

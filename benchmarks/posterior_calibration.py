@@ -249,7 +249,12 @@ def main() -> None:
                     default=ROOT / "benchmarks" / "results" / "posterior_calibration.json")
     ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "posterior_calibration.png")
     ap.add_argument("--training", type=Path, default=ROOT / "out" / "population")
+    ap.add_argument("--markdown", action="store_true",
+                    help="print the docs tables of an existing --json and stop")
     args = ap.parse_args()
+    if args.markdown:
+        print(markdown(json.loads(args.json.read_text())))
+        return
     est = load_estimator()
     df, sweep_s = heldout(args.heldout)
     ok = df["sustained"].to_numpy() & np.isfinite(df[list(FEATURES)].to_numpy()).all(axis=1)
@@ -285,7 +290,8 @@ def main() -> None:
            "coverage": cov, "sbc": sbc, "mean_widths": widths,
            "classes": class_scores(ev["probs"], truth, base),
            "classes_by_true_class": {
-               c: class_scores(ev["probs"][truth == i], truth[truth == i], base)
+               c: {**class_scores(ev["probs"][truth == i], truth[truth == i], base),
+                   "patients": int((truth == i).sum())}
                for i, c in enumerate(CANONICAL_CLASSES) if (truth == i).any()},
            "draws": DRAWS, "eval_s": eval_s}
     print(json.dumps({k: res[k] for k in ("coverage", "mean_widths", "classes")}, indent=1),
@@ -339,6 +345,45 @@ def main() -> None:
                                           "calibration_twins_summary",
                                           "thesis_twins_summary",
                                           "lookalike_twins_summary")}, indent=1))
+
+
+
+def markdown(res: dict) -> str:
+    """The tables of docs/posterior.md from the results."""
+    c = res["coverage"]
+    w = res["mean_widths"]
+    lines = ["| level | expected coverage | binomial s.e. | mean width Q_lr | mean width Q_ap |",
+             "|---|---|---|---|---|"]
+    for lv in ("0.5", "0.8", "0.95"):
+        lines.append(f"| {float(lv):.0%} | {c[lv]['empirical']:.3f} | "
+                     f"{c[lv]['binomial_se']:.3f} | {w[lv]['Q_lr']:.3f} | {w[lv]['Q_ap']:.3f} |")
+    k = res["classes"]
+    lines += ["", "| classes | value |", "|---|---|",
+              f"| top-class accuracy | {k['top_class_accuracy']:.3f} |",
+              f"| chance: majority class / uniform | {k['chance_accuracy_majority']:.3f} / "
+              f"{k['chance_accuracy_uniform']:.3f} |",
+              f"| Brier score / with the base rates | {k['brier']:.3f} / "
+              f"{k['brier_base_rates']:.3f} |",
+              f"| mean p(true class) | {k['mean_p_true']:.3f} |"]
+    lines += ["", "| true class | patients | top-class accuracy | mean p(true class) |",
+              "|---|---|---|---|"]
+    for cl, v in res["classes_by_true_class"].items():
+        lines.append(f"| {cl} | {v.get('patients', '')} | {v['top_class_accuracy']:.3f} | "
+                     f"{v['mean_p_true']:.3f} |")
+    lines += ["", "| twin | true Q_lr, Q_ap (class) | posterior 95 % Q_lr | Q_ap | covered "
+              "(credibility) | p(true class), top | profile 95 % Q_lr width, Q_ap width, "
+              "covered, p(true) |", "|---|---|---|---|---|---|---|"]
+    for r in res["calibration_twins"]:
+        p = r.get("profile") or {}
+        prof = (f"{p['width_Q_lr']:.2f}, {p['width_Q_ap']:.2f}, "
+                f"{'yes' if p['covers'] else 'no'}, {p['p_true_class'] or 0:.2f}" if p else "-")
+        lines.append(
+            f"| {r['twin']} | {r['Q_lr_true']:.3f}, {r['Q_ap_true']:.3f} ({r['plane_class']}) | "
+            f"[{r['region_95']['Q_lr'][0]:.3f}, {r['region_95']['Q_lr'][1]:.3f}] | "
+            f"[{r['region_95']['Q_ap'][0]:.3f}, {r['region_95']['Q_ap'][1]:.3f}] | "
+            f"{'yes' if r['covered_95'] else 'no'} ({r['credibility']:.3f}) | "
+            f"{r['p_true_class']:.2f}, {r['top_class']} | {prof} |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

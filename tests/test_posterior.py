@@ -202,3 +202,51 @@ def test_posterior_refuses_what_it_was_not_trained_for(twin):
         posterior((np.zeros((512, 6)), 2000.0))
     long = posterior((np.concatenate([twin.data, twin.data[:100]]), 2000.0), samples=500)
     assert any("first 512 of 612 frames" in n for n in long.notes)
+
+
+def test_an_edited_prior_is_another_sweep(tmp_path):
+    from vfensemble.posterior.prior import PRIORS_DIR
+    from vfensemble.sweep.spec import spec_from_mapping
+
+    a = tmp_path / "a.toml"
+    b = tmp_path / "b.toml"
+    text = (PRIORS_DIR / "population.toml").read_text()
+    a.write_text(text)
+    b.write_text(text.replace("widen = 1.25", "widen = 1.5"))
+    fa = spec_from_mapping({**PRIOR_SPEC, "prior": str(a)}, "p.toml").fingerprint
+    fb = spec_from_mapping({**PRIOR_SPEC, "prior": str(b)}, "p.toml").fingerprint
+    assert fa != fb
+    assert spec_from_mapping({**PRIOR_SPEC, "prior": str(a)}, "p.toml").fingerprint == fa
+    a.write_text(text.replace("widen = 1.25", "widen = 1.5"))  # the same file, edited
+    assert spec_from_mapping({**PRIOR_SPEC, "prior": str(a)}, "p.toml").fingerprint != fa
+
+
+def test_answer_block_passes_on_a_twin_and_refuses_another_rate(twin, tmp_path):
+    import pyarrow.parquet as pq
+
+    from vfensemble.kernels import init
+    from vfensemble.posterior.report import (
+        posterior_answer,
+        posterior_lines,
+        posterior_markdown,
+        write_samples,
+    )
+    from vfensemble.waveform import Waveform
+
+    init("cpu", None)
+    post, block = posterior_answer(twin)
+    assert block["predictive_check"]["passed"] is True
+    assert set(block["regions"]) == {"0.5", "0.95"}
+    for r in block["regions"].values():
+        assert r["Q_lr"][0] <= r["Q_lr"][1] and r["pieces"]
+    assert set(block["class_probabilities"]) == {"healthy", "nodule", "polyp", "paralysis"}
+    assert posterior_lines(block)[0].startswith("  posterior 50% region: Q_lr [")
+    assert "| 95% |" in posterior_markdown(block)
+    t = pq.read_table(write_samples(tmp_path / "region.parquet", post))
+    assert t.column_names == ["Q_lr", "Q_ap", "log_density", "label"]
+    assert t.num_rows == post.samples.shape[0]
+    fast = Waveform(twin.time_ms, twin.data, twin.channels, 4000.0, "cm")
+    none, refused = posterior_answer(fast)
+    assert none is None and refused["predictive_check"]["passed"] is False
+    assert "supports 2000 Hz only" in refused["refused"]
+    assert "refused" in posterior_lines(refused)[0]

@@ -63,6 +63,12 @@ def regenerate(bank: Bank, ids: np.ndarray):
     from .prior import load_prior
 
     prior = load_prior(bank.meta["prior"])
+    if prior_sha256(bank.meta["prior"]) != bank.meta["prior_sha256"]:
+        from ..errors import SpecError
+
+        raise SpecError(f"posterior check: {prior.source} is not the prior the bank's "
+                        f"training sweep drew from (sha256 differs); retrain "
+                        f"(tools/train_posterior.py)")
     size, seed, total = (int(bank.meta[k]) for k in ("shard_members", "seed", "members"))
     rows, lats = [], []
     for s in np.unique(ids // size):
@@ -143,6 +149,14 @@ def predictive_check(frames: np.ndarray, est: Estimator, bank: Bank | None = Non
     return out
 
 
+def prior_sha256(name: str) -> str:
+    import hashlib
+
+    from .prior import prior_path
+
+    return hashlib.sha256(prior_path(name).read_bytes()).hexdigest()
+
+
 def build_bank(sweep: Path, est: Estimator, n_bank: int = 30000, n_comp: int = 16,
                seed: int = 0) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """The bank arrays and meta from a training sweep (`tools/train_posterior.py`)."""
@@ -164,7 +178,8 @@ def build_bank(sweep: Path, est: Estimator, n_bank: int = 30000, n_comp: int = 1
     arrays = {"ids": sub["member"].to_numpy()[pick].astype(np.int32),
               "coords": ((z - mean) @ comp.T).astype(np.float16),
               "mean": mean.astype(np.float32), "components": comp.astype(np.float32)}
-    meta = {"prior": spec.prior, "seed": spec.seed, "shard_members": spec.shard_members,
+    meta = {"prior": spec.prior, "prior_sha256": prior_sha256(spec.prior),
+            "seed": spec.seed, "shard_members": spec.shard_members,
             "members": spec.members, "sweep_fingerprint": spec.fingerprint,
             "bank": int(len(pick)), "components": n_comp}
     return arrays, meta

@@ -67,7 +67,7 @@ class Prior:
     fold: dict[str, float]
     gradient: dict[str, float]
     segment: dict[str, float]
-    d_lo_mean_cm: np.ndarray  # (2, 3) Appendix A mean per fold and segment
+    shapes: dict[str, np.ndarray]  # symmetrized Appendix A shapes, (14, 3) or (14, 4)
     d_offset_cm: np.ndarray  # (3,) d_up - d_lo per segment (the table's median)
     d_lo_sd_cm: float
     camera: Camera
@@ -81,11 +81,16 @@ class Prior:
         lv = rng.multivariate_normal(self.level_mean, self.level_cov, size=n,
                                      method="cholesky")  # (n, 8)
         lat: dict[str, np.ndarray] = {}
-        seg_m = rng.normal(0.0, self.shape["m_log_sd"], (n, N_SEG))
-        seg_k = rng.normal(0.0, self.shape["k_log_sd"], (n, N_SEG))
-        link = rng.normal(0.0, self.shape["kappa_log_sd"], (n, N_SEG + 1))
-        log_m = np.repeat((lv[:, 0, None] + seg_m)[:, None, :], 2, axis=1)  # (n, 2, 3)
-        log_k = np.repeat((lv[:, 1, None] + seg_k)[:, None, :], 2, axis=1)
+        # The symmetric shape along the glottis of one Appendix A set (drawn uniformly),
+        # the same on both folds, with log-normal noise per segment / link.
+        subj = rng.integers(0, self.shapes["m"].shape[0], n)
+        sh = {f: self.shapes[f][subj] + rng.normal(0.0, self.shape[f"{f}_log_sd"],
+                                                   self.shapes[f][subj].shape)
+              for f in ("m", "k", "kappa_s", "kappa")}
+        log_m = np.repeat((lv[:, 0, None] + sh["m"])[:, None, :], 2, axis=1)  # (n, 2, 3)
+        log_k = np.repeat((lv[:, 1, None] + sh["k"])[:, None, :], 2, axis=1)
+        log_ks = lv[:, 2, None] + sh["kappa_s"]  # (n, 3)
+        link = sh["kappa"]  # (n, 4) around the level
 
         def mixture(part: dict[str, float], size: tuple[int, ...]) -> np.ndarray:
             large = rng.random(size[0]) < part["p_large"]
@@ -111,7 +116,8 @@ class Prior:
         s_k = np.where(has, rng.normal(0.0, self.segment["k_log_sd"], n), 0.0)
         log_m[rows, s_fold, s_seg] += s_m
         log_k[rows, s_fold, s_seg] += s_k
-        d_lo = self.d_lo_mean_cm[None] + rng.normal(0.0, self.d_lo_sd_cm, (n, 2, N_SEG))
+        d_lo = (self.shapes["d_lo"][subj][:, None, :]
+                + rng.normal(0.0, self.d_lo_sd_cm, (n, 2, N_SEG)))
         lo_px, hi_px = self.camera.glottal_px
         cam = {"glottal_px": np.exp(rng.uniform(np.log(lo_px), np.log(hi_px), n)),
                "noise_px": np.full(n, self.camera.noise_px),
@@ -121,7 +127,7 @@ class Prior:
             for i in range(N_SEG):
                 cols[f"m_{fk}_{i + 1}"] = np.exp(log_m[:, f, i])
                 cols[f"k_{fk}_{i + 1}"] = np.exp(log_k[:, f, i])
-                cols[f"kappa_s_{fk}_{i + 1}"] = np.exp(lv[:, 2])
+                cols[f"kappa_s_{fk}_{i + 1}"] = np.exp(log_ks[:, i])
                 cols[f"d_{fk}_lo_{i + 1}"] = d_lo[:, f, i]
                 cols[f"d_{fk}_up_{i + 1}"] = d_lo[:, f, i] + self.d_offset_cm[i]
             for j in range(N_SEG + 1):
@@ -130,7 +136,8 @@ class Prior:
         cols["zeta_open"] = np.exp(lv[:, 5])
         cols["zeta_closed"] = np.exp(lv[:, 6])
         cols["Ps"] = np.exp(lv[:, 7])
-        lat.update({"fold_side": side.astype(np.float64), "fold_log_m": fold_mk[:, 0],
+        lat.update({"shape_subject": subj.astype(np.float64),
+                    "fold_side": side.astype(np.float64), "fold_log_m": fold_mk[:, 0],
                     "fold_log_k": fold_mk[:, 1], "grad_log_m": grad[:, 0],
                     "grad_log_k": grad[:, 1], "seg_log_m": s_m, "seg_log_k": s_k,
                     "Ps": cols["Ps"], **cam})
@@ -209,6 +216,12 @@ def load_prior(name: str = "population") -> Prior:
             cols = [f]
         per.append(np.log(df[cols].to_numpy(dtype=np.float64)).mean(axis=1))
     x = np.stack(per, axis=1)  # (14, 8)
+    shapes = {}
+    for j, f in enumerate(("m", "k", "kappa_s", "kappa")):
+        count = N_SEG + 1 if f == "kappa" else N_SEG
+        a = np.log(np.stack([df[[f"{f}_{fk}_{i}" for i in range(1, count + 1)]].to_numpy(
+            dtype=np.float64) for fk in FOLD_KEYS], axis=1))  # (14, 2, count)
+        shapes[f] = a.mean(axis=1) - x[:, j, None]  # fold mean, less the level
     mean = x.mean(axis=0)
     cov = np.cov(x, rowvar=False) * widen ** 2 + np.eye(len(LEVELS)) * ridge ** 2
     d_lo = np.stack([df[[f"d_{fk}_lo_{i}" for i in range(1, N_SEG + 1)]].to_numpy()
@@ -217,8 +230,12 @@ def load_prior(name: str = "population") -> Prior:
                      for fk in FOLD_KEYS], axis=1)
     sh, fo, gr, sg = (table(k) for k in ("shape", "asymmetry.fold", "asymmetry.gradient",
                                          "asymmetry.segment"))
+    if sh.get("source") != "appendix_a_symmetrized":
+        raise SpecError(f"{where}: [shape] source = {sh.get('source')!r}; supported: "
+                        f"'appendix_a_symmetrized'")
     shape = {k: num(sh, k, "shape", 0.0, 2.0) for k in ("m_log_sd", "k_log_sd",
-                                                        "kappa_log_sd")}
+                                                        "kappa_s_log_sd", "kappa_log_sd")}
+    shapes["d_lo"] = d_lo.mean(axis=1)  # (14, 3) fold mean per segment
 
     def mix(t: dict[str, Any], sect: str) -> dict[str, float]:
         return {"small_log_sd": num(t, "small_log_sd", sect, 0.0, 2.0),
@@ -246,7 +263,7 @@ def load_prior(name: str = "population") -> Prior:
         raise SpecError(f"{where}: name = {name!r} must be a non-empty string")
     return Prior(name=name, source=where, level_mean=mean, level_cov=cov, shape=shape,
                  fold=mix(fo, "asymmetry.fold"), gradient=mix(gr, "asymmetry.gradient"),
-                 segment=segment, d_lo_mean_cm=d_lo.mean(axis=0),
+                 segment=segment, shapes=shapes,
                  d_offset_cm=np.median(d_up - d_lo, axis=(0, 1)),
                  d_lo_sd_cm=num(rest, "d_lo_sd_cm", "rest", 0.0, 0.2), camera=camera,
                  widen=widen)

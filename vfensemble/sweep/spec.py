@@ -199,6 +199,10 @@ class SweepSpec:
         d = {k: v for k, v in self.to_dict().items() if k not in ("map_axes", "map_bins")}
         if not d["prior"]:
             d.pop("prior")  # specs without a prior keep the fingerprint they always had
+        else:  # the prior's content, not only its name: an edited prior is another sweep
+            from ..posterior.prior import prior_path
+
+            d["prior_sha256"] = hashlib.sha256(prior_path(d["prior"]).read_bytes()).hexdigest()
         text = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 

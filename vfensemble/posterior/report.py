@@ -1,0 +1,111 @@
+"""The posterior as `tune` reports it: the "posterior" block of report.json, its lines in
+report.md and in the printed summary, and the draws in region.parquet."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .api import Posterior
+
+
+def posterior_block(post: Posterior, check: dict[str, Any] | None) -> dict[str, Any]:
+    """{"method", "prior", "regions": {"0.5": {"Q_lr": [lo, hi], "Q_ap": [lo, hi],
+    "pieces": [...]}, "0.95": ...}, "class_probabilities", "predictive_check", ...}."""
+    out = post.to_dict()
+    out["predictive_check"] = check if check is not None else {"passed": None,
+                                                               "reason": "not run"}
+    return out
+
+
+def refused_block(reason: str) -> dict[str, Any]:
+    """The block when the estimator refused the waveform (the profile region answers)."""
+    return {"method": "none: the estimator refused the waveform", "refused": reason,
+            "predictive_check": {"passed": False, "reason": reason}}
+
+
+def posterior_lines(block: dict[str, Any]) -> list[str]:
+    """The summary's leading lines (plain text)."""
+    if "refused" in block:
+        return [f"  posterior: refused ({block['refused']}); the profile region answers"]
+    lines = []
+    for lv, r in block["regions"].items():
+        pieces = len(r["pieces"])
+        lines.append(f"  posterior {float(lv):.0%} region: Q_lr [{r['Q_lr'][0]:.3f}, "
+                     f"{r['Q_lr'][1]:.3f}], Q_ap [{r['Q_ap'][0]:.3f}, {r['Q_ap'][1]:.3f}]"
+                     + (f" in {pieces} pieces" if pieces > 1 else ""))
+    probs = block["class_probabilities"]
+    lines.append("  posterior class probabilities: " + ", ".join(
+        f"{c} {p:.2f}" for c, p in sorted(probs.items(), key=lambda kv: -kv[1])))
+    chk = block["predictive_check"]
+    if chk.get("passed") is False:
+        lines.append(f"  predictive check FAILED (p = {chk.get('p_value', 0):.3f}): the "
+                     f"waveform is unlike the population; the profile region answers")
+    elif chk.get("passed"):
+        lines.append(f"  predictive check passed (p = {chk['p_value']:.2f}, "
+                     f"{chk['sustained_replicates']} replicates)")
+    return lines
+
+
+def posterior_markdown(block: dict[str, Any]) -> str:
+    """The section report.md leads with."""
+    if "refused" in block:
+        return (f"## Posterior\n\nRefused: {block['refused']}. The profile region below "
+                f"answers.\n\n")
+    rows = "\n".join(
+        f"| {float(lv):.0%} | [{r['Q_lr'][0]:.3f}, {r['Q_lr'][1]:.3f}] | "
+        f"[{r['Q_ap'][0]:.3f}, {r['Q_ap'][1]:.3f}] | {len(r['pieces'])} |"
+        for lv, r in block["regions"].items())
+    probs = " · ".join(f"{c} {p:.2f}" for c, p in block["class_probabilities"].items())
+    chk = block["predictive_check"]
+    verdict = ("passed" if chk.get("passed") else "FAILED: the waveform is unlike the "
+               "population the estimator learned; read the profile region instead")
+    return (f"## Posterior\n\n{block['method']}; prior {block['prior']}.\n\n"
+            f"| level | Q_lr | Q_ap | pieces |\n|---|---|---|---|\n{rows}\n\n"
+            f"Class probabilities: {probs}.\n\nPredictive check: {verdict} "
+            f"(p = {chk.get('p_value', float('nan')):.3f}).\n\n")
+
+
+def write_samples(path: Path, post: Posterior) -> Path:
+    """region.parquet of the posterior: one row per draw (Q_lr, Q_ap, log density on the
+    plane, the plane classifier's label), atomically."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from ..classify import default_classifier
+    from ..io import write_atomic
+
+    q = post.samples
+    labels = default_classifier().predict(q[:, 0], q[:, 1]).labels.astype(str)
+    table = pa.table({"Q_lr": q[:, 0], "Q_ap": q[:, 1],
+                      "log_density": np.asarray(post.log_density, dtype=np.float64),
+                      "label": labels})
+    table = table.replace_schema_metadata({b"kind": b"posterior samples",
+                                          b"complete": b"true"})
+    return write_atomic(path, lambda p: pq.write_table(table, p))
+
+
+def posterior_answer(target: Any, seed: int = 0) -> tuple[Posterior | None, dict[str, Any]]:
+    """(posterior or None, its report block) for a waveform: the posterior and its
+    predictive check (`check.predictive_check`), or the refusal of a waveform the estimator
+    was not trained for. `passed` False (or a refusal) means: answer with the profile
+    region. The kernel must be initialized (the check simulates)."""
+    import time
+
+    from ..errors import WaveformError
+    from .api import check_supported, posterior
+    from .check import predictive_check
+    from .estimator import load_estimator
+
+    t0 = time.perf_counter()
+    est = load_estimator()
+    try:
+        post = posterior(target, estimator=est, seed=seed)
+    except WaveformError as exc:
+        return None, refused_block(str(exc))
+    frames, _ = check_supported(target.data, target.fs_hz, target.units, est)
+    block = posterior_block(post, predictive_check(frames, est, seed=seed))
+    block["wall_s"] = time.perf_counter() - t0
+    return post, block
