@@ -11,6 +11,7 @@ from scipy.integrate import solve_ivp
 
 from vfensemble.ensemble import Ensemble
 from vfensemble.kernels import StateLayout, build
+from vfensemble.kernels.target import current as current_target
 from vfensemble.params import nominal, preset, subject
 from vfensemble.reference import Reference
 from vfensemble.simulate import initial_state, simulate
@@ -285,7 +286,10 @@ def test_offline_cache_is_on_in_the_user_cache():
 
     cfg = ti.lang.impl.current_cfg()
     assert cfg.offline_cache
-    assert Path(cfg.offline_cache_file_path) == cache_dir() / "taichi"
+    # one folder per LLVM target: kernels vectorized for one CPU are not reused on another
+    target = current_target()
+    assert Path(cfg.offline_cache_file_path) == cache_dir() / "taichi" / (target.name
+                                                                           or "default")
 
 
 def test_cache_dir_falls_back_when_not_writable(tmp_path, monkeypatch):

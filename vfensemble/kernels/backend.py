@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .target import configure as configure_target
+
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 
@@ -97,13 +99,18 @@ def init(arch: str = "cpu", threads: int | None = None, fast_math: bool = True) 
         raise ValueError(f"arch: expected one of {ARCHES}, got {arch!r}")
     if arch == "cuda":
         _probe_cuda()
-    drop_stale_cache_locks(cache_dir() / "taichi")
     with _quiet_stdout():
         import taichi as ti
 
+        # before ti.init: Taichi's LLVM reads the host CPU's name when it starts
+        cpu = configure_target().name if arch == "cpu" else ""
+        # kernels compiled for one target are not reused under another (the offline cache
+        # holds the optimized, vectorized IR)
+        folder = cache_dir() / "taichi" / (cpu or "default")
+        drop_stale_cache_locks(folder)
         kwargs: dict[str, Any] = dict(default_fp=ti.f64, fast_math=fast_math,
                                       log_level=ti.WARN, offline_cache=True,
-                                      offline_cache_file_path=str(cache_dir() / "taichi"),
+                                      offline_cache_file_path=str(folder),
                                       # the state vector is unrolled on purpose (S = 4(2n+1))
                                       unrolling_limit=0)
         if threads:

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..params import layout
 from .backend import init, initialized
+from .target import current as current_target
 
 RHO_AIR = 1.14e-3  # g/cm^3, thesis eq. 2.14
 
@@ -148,11 +149,12 @@ def _pressure():
     return pressure
 
 
-# Members per block of the lanes kernel. LLVM packs the lane loop into 256-bit vectors
-# (its default width on AVX-512 targets): 4 float64 lanes; 8 or 16 ran no faster.
+# Members per block of the lanes kernel: one vector register of float64 lanes where the
+# vectorizer plans with 512-bit vectors (8), else 4 (256-bit AVX2; on 128-bit SSE2 two
+# 2-wide halves). Measured per target in docs/performance.md: 16 lanes ran no faster than 8.
 LANES = 4
-# n up to which the lanes kernel is the default: 2.5x the one-member kernel's speed at
-# n = 3, but 0.72x at n = 5 (README, "Speed").
+LANES_512 = 8
+# n up to which the lanes kernel is the default (docs/performance.md, per-n table).
 LANES_MAX_N = 3
 
 
@@ -160,7 +162,10 @@ def default_lanes(n: int, arch: str = "cpu") -> int:
     """Members per block of the kernel that runs n segments on `arch` by default (0: one
     member per loop iteration). Lanes feed a CPU's vector units; on a GPU every thread
     already is a lane (the lanes form is not measured there)."""
-    return LANES if n <= LANES_MAX_N and arch == "cpu" else 0
+    if n > LANES_MAX_N or arch != "cpu":
+        return 0
+    target = current_target()
+    return LANES_512 if target is not None and target.vector_bits == 512 else LANES
 
 
 def build(n: int, body: str, aero: str, shared: bool = False, lanes: int | None = None):

@@ -1,0 +1,98 @@
+"""The CPU Taichi's LLVM compiles for: the host's vector width on every x86-64 (kernels/target).
+
+The decisive test compiles the default lanes kernel in a fresh process with an empty cache
+and reads the machine code Taichi's JIT placed in memory: on a host with AVX-512 (or AVX2)
+it must hold packed float64 arithmetic on zmm (ymm) registers. It fails on a build where
+Taichi's optimizer plans for SSE2 (LLVM 15's "generic" name of a CPU it does not know)."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from vfensemble.kernels import target as tg
+
+X86_LINUX = platform.machine() == "x86_64" and sys.platform.startswith("linux")
+
+ZEN5_FLAGS = frozenset(tg.V4_FLAGS | {"sse2", "avx512vp2intersect"})
+HASWELL_FLAGS = frozenset(tg.V3_FLAGS | {"sse2"})
+
+
+def test_choose_raises_an_unknown_or_weaker_name_to_the_hosts_level():
+    assert tg.choose("generic", ZEN5_FLAGS) == tg.AVX512_TARGET  # Zen 5 under LLVM 15
+    assert tg.choose("znver3", ZEN5_FLAGS) == tg.AVX512_TARGET  # Zen 4: LLVM 15 says znver3
+    assert tg.choose("generic", HASWELL_FLAGS) == "x86-64-v3"
+    assert tg.choose("sapphirerapids", ZEN5_FLAGS) is None  # LLVM knows it: left alone
+    assert tg.choose("haswell", HASWELL_FLAGS) is None
+    assert tg.choose("generic", frozenset({"sse2", "sse4_2"})) is None  # nothing better
+    assert tg.choose("generic", ZEN5_FLAGS, "host") is None
+    assert tg.choose("generic", ZEN5_FLAGS, "x86-64-v4") == "x86-64-v4"
+
+
+def test_a_named_target_the_host_cannot_run_is_refused():
+    with pytest.raises(ValueError, match="lacks that target's vector instructions"):
+        tg.check_request("x86-64-v4", "v3")
+    with pytest.raises(ValueError, match="not an x86-64 CPU name"):
+        tg.check_request("pentium-mmx-turbo", "v4")
+    tg.check_request("x86-64-v3", "v4")  # a lower level is allowed
+
+
+def test_host_level_from_cpuinfo(tmp_path):
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nflags\t\t: " + " ".join(sorted(ZEN5_FLAGS)) + "\n")
+    assert tg.host_level(tg.host_flags(str(info))) == "v4"
+    assert tg.host_flags(str(tmp_path / "missing")) == frozenset()
+
+
+PROBE = textwrap.dedent("""
+    import ctypes, json, sys
+    import numpy as np
+    from vfensemble.kernels import init
+    from vfensemble.kernels.target import current
+    from vfensemble.simulate import simulate
+    from vfensemble.params import nominal
+    init("cpu", 1)
+    simulate(nominal(), duration_ms=1.0)  # compiles and runs the default (lanes) kernel
+    code = b""
+    for line in open("/proc/self/maps"):
+        parts = line.split()
+        if "x" in parts[1] and len(parts) < 6:  # anonymous executable memory: the JIT's
+            lo, hi = (int(x, 16) for x in parts[0].split("-"))
+            code += ctypes.string_at(lo, hi - lo)
+    open(sys.argv[1], "wb").write(code)
+    t = current()
+    print(json.dumps({"name": t.name, "llvm": t.llvm_name, "level": t.level,
+                      "bits": t.vector_bits}))
+""")
+
+
+@pytest.mark.skipif(not X86_LINUX, reason="x86-64 Linux only")
+@pytest.mark.skipif(shutil.which("objdump") is None, reason="objdump (binutils) not found")
+def test_the_jit_code_uses_the_hosts_vector_registers(tmp_path):
+    level = tg.host_level(tg.host_flags())
+    if level == "v2/v1":
+        pytest.skip("this CPU has no AVX2")
+    script = tmp_path / "probe.py"
+    script.write_text(PROBE)
+    code = tmp_path / "jit.bin"
+    env = {**os.environ, "VFENSEMBLE_CACHE": str(tmp_path / "cache")}  # compile afresh
+    env.pop(tg.ENV, None)
+    out = subprocess.run([sys.executable, str(script), str(code)], capture_output=True,
+                         text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    info = json.loads(out.stdout.strip().splitlines()[-1])
+    asm = subprocess.run(["objdump", "-D", "-b", "binary", "-mi386:x86-64", str(code)],
+                         capture_output=True, text=True, check=True).stdout
+    reg = "zmm" if info["bits"] == 512 else "ymm"
+    packed = [ln for ln in asm.splitlines()
+              if any(f"\tv{op}pd " in ln for op in ("mul", "add", "sub")) and f"%{reg}" in ln]
+    assert info["bits"] >= 256, info
+    assert len(packed) >= 100, (f"{len(packed)} packed float64 instructions on {reg} in the "
+                                f"JIT code (target {info})")

@@ -1,0 +1,252 @@
+"""The CPU that Taichi's LLVM compiles for: the host's vector instructions, on every x86-64.
+
+Why this module exists. Taichi 1.7 (LLVM 15) optimizes every CPU kernel with a target
+machine built from `llvm::sys::getHostCPUName()` and an *empty* feature string, so the
+vectorizer's cost model knows only the features that LLVM 15 associates with that name.
+On a CPU newer than LLVM 15 (AMD family 1Ah, Zen 5) the name is "generic": the vectorizer
+then sees SSE2 only and packs at most two float64 per instruction, although the code
+generator (which does receive the host's real feature list) emits VEX-encoded code. On a
+Zen 4 the name is "znver3": AVX2, no AVX-512. On an Intel Xeon that LLVM 15 knows, the
+name carries AVX-512. That is why the same kernel ran 2.6x the plain C on one machine and
+1.0x on another (docs/performance.md, "Target").
+
+What it does. Before `ti.init`, `configure()` reads the host's features (/proc/cpuinfo),
+asks LLVM inside Taichi's library for its name of the host, and, where that name implies
+fewer vector features than the host has, makes `getHostCPUName` return a micro-architecture
+level that matches the host: `x86-64-v3` (AVX2, FMA) or, for AVX-512, the choice in
+`AVX512_TARGET`. The code generator still receives the host's exact feature list (every
+feature the host lacks is switched off explicitly), so no instruction the host lacks can be
+emitted. The override replaces the first bytes of that one function in the loaded library
+(found by its symbol in the library's own symbol table); if any step fails (another
+platform, a stripped or different Taichi build, a system that forbids writable code), it
+is skipped with one warning and Taichi runs as it would have.
+
+The choice is exposed: `VFENSEMBLE_LLVM_CPU=auto` (default, as above), `host` (leave
+LLVM's own name), or an LLVM CPU name (used as given; a name whose features the host lacks
+is refused).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import platform
+import struct
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+ENV = "VFENSEMBLE_LLVM_CPU"
+SYMBOL = b"_ZN4llvm3sys14getHostCPUNameEv"  # llvm::sys::getHostCPUName()
+
+# x86-64 micro-architecture levels (the psABI's), as /proc/cpuinfo names the flags.
+V3_FLAGS = frozenset({"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe"})
+V4_FLAGS = V3_FLAGS | {"avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"}
+
+# LLVM 15 CPU names whose implied features include AVX-512 F/BW/CD/DQ/VL, and those with AVX2
+# and FMA (names LLVM returns for hosts it knows; knl/knm lack BW/DQ/VL).
+AVX512_NAMES = frozenset({
+    "skylake-avx512", "cascadelake", "cooperlake", "cannonlake", "icelake-client",
+    "icelake-server", "rocketlake", "tigerlake", "sapphirerapids", "x86-64-v4"})
+AVX2_NAMES = AVX512_NAMES | {
+    "haswell", "broadwell", "skylake", "alderlake", "raptorlake", "meteorlake",
+    "bdver4", "znver1", "znver2", "znver3", "x86-64-v3"}
+
+# For a host with AVX-512: "knl" is the one LLVM 15 model with AVX-512 whose tuning does not
+# prefer 256-bit vectors, so the vectorizer packs 8 float64 lanes into one zmm register
+# (x86-64-v4 and every Xeon model keep 256 bits). Its own extras (AVX-512 ER/PF,
+# PREFETCHWT1) only inform the cost model: the code generator receives the host's features,
+# where they are switched off. Measured on an AMD EPYC (Zen 5): docs/performance.md.
+AVX512_TARGET = "knl"
+
+
+@dataclass(frozen=True)
+class Target:
+    """What Taichi's LLVM compiles for in this process."""
+
+    llvm_name: str  # LLVM's own name of the host ("generic" if it does not know it)
+    name: str  # the name in force
+    level: str  # the host's x86-64 level: "v4", "v3", "v2/v1" or the machine ("aarch64")
+    overridden: bool
+    note: str = ""  # why no override was made, where that matters
+
+    @property
+    def vector_bits(self) -> int:
+        """The width of the float64 vectors the vectorizer plans with (0: not x86-64)."""
+        if not self.name:
+            return 0
+        if self.name == "knl":
+            return 512
+        return 256 if self.name in AVX2_NAMES else 128
+
+
+def host_flags(cpuinfo: str = "/proc/cpuinfo") -> frozenset[str]:
+    """The CPU feature flags of the first processor in `cpuinfo` (empty if unreadable)."""
+    try:
+        with open(cpuinfo) as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
+def host_level(flags: frozenset[str]) -> str:
+    if V4_FLAGS <= flags:
+        return "v4"
+    if V3_FLAGS <= flags:
+        return "v3"
+    return "v2/v1"
+
+
+def choose(llvm_name: str, flags: frozenset[str], request: str = "auto") -> str | None:
+    """The CPU name to make LLVM use, or None to leave LLVM's own `llvm_name`.
+
+    `request` is the value of VFENSEMBLE_LLVM_CPU: "auto" (the host's level where LLVM's
+    name implies less), "host" (no change) or an LLVM CPU name (as given)."""
+    if request == "host":
+        return None
+    if request != "auto":
+        return request
+    level = host_level(flags)
+    if level == "v4" and llvm_name not in AVX512_NAMES:
+        return AVX512_TARGET
+    if level == "v3" and llvm_name not in AVX2_NAMES:
+        return "x86-64-v3"
+    return None
+
+
+def _symbol_offset(path: Path, symbol: bytes) -> tuple[int, int] | None:
+    """(value, size) of `symbol` in the ELF file's .symtab, or None."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:  # 64-bit little-endian
+        return None
+    (shoff,) = struct.unpack_from("<Q", data, 0x28)
+    shentsize, shnum = struct.unpack_from("<HH", data, 0x3A)
+    sections = [struct.unpack_from("<IIQQQQIIQQ", data, shoff + i * shentsize)
+                for i in range(shnum)]
+    for sh in sections:
+        if sh[1] != 2:  # SHT_SYMTAB
+            continue
+        str_off = sections[sh[6]][4]
+        off, size, ent = sh[4], sh[5], sh[9]
+        for k in range(size // ent):
+            st_name, _, _, _, value, st_size = struct.unpack_from("<IBBHQQ", data, off + k * ent)
+            end = data.find(b"\0", str_off + st_name)
+            if data[str_off + st_name:end] == symbol:
+                return value, st_size
+    return None
+
+
+class _StringRef(ctypes.Structure):
+    _fields_ = [("data", ctypes.c_void_p), ("size", ctypes.c_size_t)]
+
+
+def _library() -> Path:
+    """Taichi's compiled core, as mapped into this process (imports taichi)."""
+    import taichi  # noqa: F401  (maps the library)
+    import taichi._lib.core as core
+
+    folder = Path(core.__file__).parent
+    found = sorted(folder.glob("taichi_python*.so"))
+    if not found:
+        raise OSError(f"no taichi_python*.so in {folder}")
+    return found[0].resolve()
+
+
+def _base_address(path: Path) -> int:
+    with open("/proc/self/maps") as fh:
+        for line in fh:
+            parts = line.split()
+            if len(parts) >= 6 and parts[2] == "00000000" and Path(parts[5]) == path:
+                return int(parts[0].split("-")[0], 16)
+    raise OSError(f"{path} is not mapped into this process")
+
+
+_keep: list[object] = []  # the returned name's buffer must outlive every LLVM call
+
+
+def _override(address: int, name: str) -> None:
+    """Make the function at `address` return StringRef(name): movabs rax, ptr; mov edx,
+    len; ret (a StringRef comes back in rax:rdx)."""
+    buf = ctypes.create_string_buffer(name.encode())
+    _keep.append(buf)
+    code = (b"\x48\xb8" + struct.pack("<Q", ctypes.addressof(buf))
+            + b"\xba" + struct.pack("<I", len(name)) + b"\xc3")
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.mprotect.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
+    page = address & ~(os.sysconf("SC_PAGE_SIZE") - 1)
+    span = address + len(code) - page
+    if libc.mprotect(page, span, 7) != 0:  # PROT_READ | PROT_WRITE | PROT_EXEC
+        raise OSError(ctypes.get_errno(), "mprotect refused writable code")
+    ctypes.memmove(address, code, len(code))
+    libc.mprotect(page, span, 5)  # PROT_READ | PROT_EXEC
+
+
+def check_request(name: str, level: str) -> None:
+    """Refuse a named target that is unknown here or needs instructions the host lacks."""
+    if name not in AVX2_NAMES | {"knl", "x86-64", "x86-64-v2", "generic"}:
+        raise ValueError(f"{ENV}={name!r}: not an x86-64 CPU name of LLVM 15 that this "
+                         f"module knows (use auto, host, x86-64-v3, x86-64-v4 or knl)")
+    needs = "v4" if name in AVX512_NAMES or name == "knl" else (
+        "v3" if name in AVX2_NAMES else "v2/v1")
+    order = ["v2/v1", "v3", "v4"]
+    if order.index(needs) > order.index(level):
+        raise ValueError(f"{ENV}={name!r}: this CPU lacks that target's vector instructions "
+                         f"(it is x86-64-{level}, {name} needs x86-64-{needs})")
+
+
+_state: dict[str, Target] = {}
+
+
+def configure(request: str | None = None) -> Target:
+    """Decide, and apply before `ti.init`, the CPU that Taichi's LLVM compiles for.
+
+    Idempotent: the first call decides for the process. `request` defaults to
+    $VFENSEMBLE_LLVM_CPU, else "auto". Raises ValueError for a named CPU whose vector
+    features the host lacks."""
+    if "target" in _state:
+        return _state["target"]
+    request = (request or os.environ.get(ENV) or "auto").strip()
+    machine = platform.machine().lower()
+    if machine not in ("x86_64", "amd64") or not sys.platform.startswith("linux"):
+        target = Target("", "", machine, False, f"no override on {sys.platform}/{machine}")
+        _state["target"] = target
+        return target
+    flags = host_flags()
+    level = host_level(flags)
+    try:
+        path = _library()
+        found = _symbol_offset(path, SYMBOL)
+        if found is None:
+            raise OSError(f"{SYMBOL.decode()} not in the symbol table of {path}")
+        address = _base_address(path) + found[0]
+        get_name = ctypes.CFUNCTYPE(_StringRef)(address)
+        ref = get_name()
+        llvm_name = ctypes.string_at(ref.data, ref.size).decode()
+    except (OSError, ValueError) as exc:
+        target = Target("", "", level, False, f"LLVM's host CPU not readable ({exc})")
+        _state["target"] = target
+        return target
+    name = choose(llvm_name, flags, request)
+    if name is not None:
+        check_request(name, level)
+    if name is None or name == llvm_name:
+        target = Target(llvm_name, llvm_name, level, False)
+    else:
+        try:
+            _override(address, name)
+            target = Target(llvm_name, name, level, True)
+        except OSError as exc:
+            print(f"warning: Taichi compiles for LLVM's {llvm_name!r} ({exc}); kernels may "
+                  f"run without the host's vector width", file=sys.stderr)
+            target = Target(llvm_name, llvm_name, level, False, str(exc))
+    _state["target"] = target
+    return target
+
+
+def current() -> Target | None:
+    """The target decided in this process, or None before `configure`."""
+    return _state.get("target")
