@@ -152,9 +152,11 @@ def test_member_alone_equals_member_in_a_random_ensemble(rng):
 
 def test_lanes_are_the_default_on_the_cpu_for_small_n_only():
     from vfensemble.kernels import LANES, LANES_MAX_N
-    from vfensemble.kernels.body_cover import default_lanes
+    from vfensemble.kernels.body_cover import LANES_512, default_lanes
 
-    assert [default_lanes(n) for n in (1, 3, 4, 5)] == [LANES, LANES, 0, 0]
+    # one 512-bit register of float64 lanes where the vectorizer plans with 512 bits
+    w = LANES_512 if current_target().vector_bits == 512 else LANES
+    assert [default_lanes(n) for n in (1, 3, 4, 5)] == [w, w, 0, 0]
     assert LANES_MAX_N == 3 and default_lanes(3, "cuda") == 0
 
 

@@ -56,11 +56,12 @@ def test_kernel_members_keep_b_at_nominal():
 
 @needs_folder
 @needs_gcc
-def test_kernel_agrees_with_the_c_code_over_50_ms(cache):
-    lib = ys.build_library(FOLDER)
-    assert lib is not None and lib.is_file() and cache in lib.parents
-    res = ys.agreement(lib, ys.read_nominal(FOLDER), threads=2)
+def test_kernel_agrees_with_the_c_codes_over_50_ms(cache):
+    libs = ys.libraries(FOLDER)
+    assert set(libs) == {"c", "simd"} and all(cache in p.parents for p in libs.values())
+    res = ys.agreement(libs, ys.read_nominal(FOLDER), threads=2)
     assert res["agree"] and res["max_edge_diff_cm"] <= 1e-12, res
+    assert res["max_edge_diff_simd_cm"] <= 1e-12, res
 
 
 @needs_folder
@@ -80,11 +81,14 @@ def test_compare_reports_ratios(cache):
     (entry,) = res["sizes"]
     assert len(entry["runs"]) == 2
     for key in ("kernel_over_c", "scalar_over_c", "shared_over_c", "kernel_over_scalar",
-                "shared_over_scalar"):
+                "shared_over_scalar", "kernel_over_simd", "scalar_over_simd"):
         assert np.isfinite(entry[key]) and entry[key] > 0
         low, high = entry[key + "_range"]
         assert low <= entry[key] <= high
-    assert "kernel/C" in ys.format_compare(res)
+    text = ys.format_compare(res)
+    assert "kernel/C" in text and "kernel/SIMD" in text
+    assert f"LLVM target {res['machine']['llvm_target']}" in text
+    assert res["machine"]["cpu"] and res["machine"]["cpus"] >= 1
 
 
 def test_bench_refuses_a_missing_yardstick_folder(tmp_path):

@@ -1,4 +1,4 @@
-"""The kernel against the plain C yardstick (`vf_ens.c`), side by side in one run.
+"""The kernel against the C yardsticks (`vf_ens.c`, `vf_ens_simd.c`), side by side in one run.
 
 The yardstick (a folder holding `vf_ens.c`, `nominal.json` and `run_yardstick.py`) is classic
 RK4 in C, one member per loop iteration, OpenMP over members, gcc -O3 -march=native. Its
@@ -8,11 +8,16 @@ the 12 cover masses and 12 body-cover stiffnesses of member j multiplied by row 
 its nominal value (the kernel's members get the ζ that give that b), from the state `s0`,
 280 ms at dt 0.01 ms (28 000 steps), the six edges every 50 steps (561 samples).
 
-`compare()` builds the C library into a user cache folder (never into the yardstick folder),
-checks that both integrators agree on the first members over the first 50 ms, then times the
+`vf_ens_simd.c` (optional in the folder) is the same equations hand-vectorized: members in
+blocks of 16 lanes stored structure-of-arrays, every branch a select, one `#pragma omp simd`
+loop over the lanes per right-hand side, same flags; its output equals vf_ens.c's.
+
+`compare()` builds the C libraries into a user cache folder (never into the yardstick folder),
+checks that the integrators agree on the first members over the first 50 ms, then times the
 kernel (its default form, members in SIMD lanes), its one-member-per-iteration form
-("scalar"), that form's shared-constants variant and the C code interleaved, `repeats`
-times, and reports medians of the per-repeat ratios.
+("scalar"), that form's shared-constants variant and the C codes interleaved, `repeats`
+times, and reports medians of the per-repeat ratios, with the CPU and the LLVM target the
+kernel was compiled for (`kernels.target`).
 """
 
 from __future__ import annotations
@@ -77,9 +82,38 @@ def read_nominal(folder: Path) -> dict[str, Any]:
     return nom
 
 
-def build_library(folder: Path) -> Path | None:
-    """Compile `folder/vf_ens.c` with gcc into the cache (by source hash); None without gcc."""
-    src = Path(folder) / "vf_ens.c"
+# the C implementations: source file and entry point (the same signature)
+IMPLS = {"c": ("vf_ens.c", "vf_ensemble"), "simd": ("vf_ens_simd.c", "vf_ensemble_simd")}
+
+
+def cpu_name(cpuinfo: str = "/proc/cpuinfo") -> str:
+    """The processor's model name (as /proc/cpuinfo gives it), else the platform's word."""
+    import platform
+
+    try:
+        with open(cpuinfo) as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine() -> dict[str, Any]:
+    """CPU, its x86-64 level and the LLVM target of this process's kernels (for result files)."""
+    from .kernels.target import current
+
+    t = current()
+    return {"cpu": cpu_name(), "cpus": os.cpu_count(),
+            "llvm_host_name": t.llvm_name if t else "", "llvm_target": t.name if t else "",
+            "x86_64_level": t.level if t else "", "vector_bits": t.vector_bits if t else 0}
+
+
+def build_library(folder: Path, impl: str = "c") -> Path | None:
+    """Compile `folder/vf_ens.c` (impl "c") or `vf_ens_simd.c` ("simd") with gcc into the
+    cache (by source hash); None without gcc."""
+    src = Path(folder) / IMPLS[impl][0]
     if not src.is_file():
         raise SpecError(f"--yardstick: {src}: no such file")
     gcc = shutil.which("gcc")
@@ -87,7 +121,7 @@ def build_library(folder: Path) -> Path | None:
         return None
     code = src.read_bytes()
     tag = hashlib.sha256(code + " ".join(CFLAGS).encode()).hexdigest()[:16]
-    out = cache_dir() / "yardstick" / f"vf_ens-{tag}.so"
+    out = cache_dir() / "yardstick" / f"{src.stem}-{tag}.so"
     if out.is_file():
         return out
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -132,12 +166,13 @@ def kernel_ensemble(m: np.ndarray, k: np.ndarray, nom: dict[str, Any]) -> Ensemb
 
 
 def run_c(lib_path: Path, m: np.ndarray, k: np.ndarray, nom: dict[str, Any], n_steps: int,
-          threads: int) -> tuple[np.ndarray, float]:
-    """The C yardstick on members (m, k): edges (N, n_steps/STRIDE + 1, 6) and seconds."""
+          threads: int, impl: str = "c") -> tuple[np.ndarray, float]:
+    """A C yardstick on members (m, k): edges (N, n_steps/STRIDE + 1, 6) and seconds."""
     lib = ctypes.CDLL(str(lib_path))
     dp = ctypes.POINTER(ctypes.c_double)
-    lib.vf_ensemble.argtypes = [ctypes.c_int, dp, dp, ctypes.POINTER(_Shared), dp,
-                                ctypes.c_double, ctypes.c_int, ctypes.c_int, dp, ctypes.c_int]
+    entry = getattr(lib, IMPLS[impl][1])
+    entry.argtypes = [ctypes.c_int, dp, dp, ctypes.POINTER(_Shared), dp,
+                      ctypes.c_double, ctypes.c_int, ctypes.c_int, dp, ctypes.c_int]
     shared = _Shared()
     for name, _ in _FIELDS:
         getattr(shared, name)[:] = [float(v) for v in nom[name]]
@@ -146,9 +181,8 @@ def run_c(lib_path: Path, m: np.ndarray, k: np.ndarray, nom: dict[str, Any], n_s
     s0 = np.ascontiguousarray(nom["s0"], dtype=np.float64)
     out = np.empty((m.shape[0], n_steps // STRIDE + 1, 6))
     t0 = time.perf_counter()
-    lib.vf_ensemble(m.shape[0], m.ctypes.data_as(dp), k.ctypes.data_as(dp),
-                    ctypes.byref(shared), s0.ctypes.data_as(dp), DT_MS, n_steps, STRIDE,
-                    out.ctypes.data_as(dp), int(threads))
+    entry(m.shape[0], m.ctypes.data_as(dp), k.ctypes.data_as(dp), ctypes.byref(shared),
+          s0.ctypes.data_as(dp), DT_MS, n_steps, STRIDE, out.ctypes.data_as(dp), int(threads))
     return out, time.perf_counter() - t0
 
 
@@ -165,36 +199,55 @@ def run_kernel(ens: Ensemble, nom: dict[str, Any], n_steps: int,
     return out.edges, time.perf_counter() - t0
 
 
-def agreement(lib_path: Path | None, nom: dict[str, Any], threads: int) -> dict[str, Any]:
-    """Largest edge difference (cm) on the first AGREE_MEMBERS over the first AGREE_MS."""
+def libraries(folder: Path) -> dict[str, Path]:
+    """The C implementations found in `folder`, compiled: {"c": path[, "simd": path]}; empty
+    without gcc. vf_ens.c is required, vf_ens_simd.c optional."""
+    libs = {}
+    for impl, (src, _) in IMPLS.items():
+        if impl == "c" or (Path(folder) / src).is_file():
+            path = build_library(folder, impl)
+            if path is not None:
+                libs[impl] = path
+    return libs
+
+
+def agreement(libs: dict[str, Path], nom: dict[str, Any], threads: int) -> dict[str, Any]:
+    """Largest edge difference (cm) between the kernel and each C code on the first
+    AGREE_MEMBERS over the first AGREE_MS."""
     m, k = members(AGREE_MEMBERS, nom)
     steps = int(round(AGREE_MS / DT_MS))
     ours, _ = run_kernel(kernel_ensemble(m, k, nom), nom, steps)
     res: dict[str, Any] = {"members": AGREE_MEMBERS, "ms": AGREE_MS, "tolerance_cm": AGREE_CM}
-    if lib_path is not None:
-        theirs, _ = run_c(lib_path, m, k, nom, steps, threads)
-        res["max_edge_diff_cm"] = float(np.abs(ours - theirs).max())
-        res["agree"] = bool(res["max_edge_diff_cm"] <= AGREE_CM)
+    for impl, path in libs.items():
+        theirs, _ = run_c(path, m, k, nom, steps, threads, impl)
+        key = "max_edge_diff_cm" if impl == "c" else f"max_edge_diff_{impl}_cm"
+        res[key] = float(np.abs(ours - theirs).max())
+    if libs:
+        res["agree"] = bool(max(v for key, v in res.items() if key.startswith("max_edge"))
+                            <= AGREE_CM)
     return res
 
 
 def compare(folder: Path, sizes: tuple[int, ...] = (1000, 10000), repeats: int = 3,
             threads: int | None = None, n_steps: int = N_STEPS) -> dict[str, Any]:
-    """Agreement, then interleaved timings: kernel, scalar and shared-constants kernel, C;
-    medians of the per-repeat ratios."""
+    """Agreement, then interleaved timings: kernel, scalar and shared-constants kernel, the
+    C codes; medians of the per-repeat ratios."""
     folder = Path(folder)
     nom = check_folder(folder)
-    lib_path = build_library(folder)
+    libs = libraries(folder)
     threads = threads or os.cpu_count() or 1
     res: dict[str, Any] = {
-        "yardstick": str(folder), "gcc": lib_path is not None, "threads": threads,
-        "dt_ms": DT_MS, "steps": n_steps, "repeats": repeats,
-        "agreement": agreement(lib_path, nom, threads), "sizes": [],
+        "yardstick": str(folder), "gcc": bool(libs), "simd": "simd" in libs,
+        "threads": threads, "dt_ms": DT_MS, "steps": n_steps, "repeats": repeats,
+        "machine": machine(), "agreement": agreement(libs, nom, threads), "sizes": [],
         "load_average": {"start": os.getloadavg()[0]}}
     if res["agreement"].get("agree") is False:
-        raise SpecError(f"--yardstick: the kernel and {folder}/vf_ens.c disagree by "
-                        f"{res['agreement']['max_edge_diff_cm']:.3g} cm over the first "
-                        f"{AGREE_MS:g} ms (tolerance {AGREE_CM:g} cm)")
+        worst = max((v, key) for key, v in res["agreement"].items()
+                    if key.startswith("max_edge"))
+        name = "vf_ens_simd.c" if "simd" in worst[1] else "vf_ens.c"
+        raise SpecError(f"--yardstick: the kernel and {folder}/{name} disagree by "
+                        f"{worst[0]:.3g} cm over the first {AGREE_MS:g} ms "
+                        f"(tolerance {AGREE_CM:g} cm)")
     m, k = members(WARMUP_MEMBERS, nom)
     for form in FORMS.values():  # compile outside the timings
         run_kernel(kernel_ensemble(m, k, nom), nom, 2, **form)
@@ -205,16 +258,16 @@ def compare(folder: Path, sizes: tuple[int, ...] = (1000, 10000), repeats: int =
         for _ in range(repeats):
             row = {f"{name}_s": run_kernel(ens, nom, n_steps, **form)[1]
                    for name, form in FORMS.items()}
-            if lib_path is not None:
-                row["c_s"] = run_c(lib_path, m, k, nom, n_steps, threads)[1]
+            for impl, path in libs.items():
+                row[f"{impl}_s"] = run_c(path, m, k, nom, n_steps, threads, impl)[1]
             rows.append(row)
         entry: dict[str, Any] = {"n_members": N, "runs": rows}
         for key in rows[0]:
             med = float(np.median([r[key] for r in rows]))
             entry[key.replace("_s", "_member_steps_per_s")] = N * n_steps / med
         pairs = [("kernel", "scalar"), ("shared", "scalar")]
-        if lib_path is not None:
-            pairs += [(name, "c") for name in FORMS]
+        for impl in libs:
+            pairs += [(name, impl) for name in FORMS]
         for fast, base in pairs:  # > 1: `fast` is faster
             ratios = [r[f"{base}_s"] / r[f"{fast}_s"] for r in rows]
             entry[f"{fast}_over_{base}"] = float(np.median(ratios))
@@ -226,10 +279,14 @@ def compare(folder: Path, sizes: tuple[int, ...] = (1000, 10000), repeats: int =
 
 def format_compare(res: dict[str, Any]) -> str:
     a = res["agreement"]
+    mach = res.get("machine", {})
     lines = [f"yardstick {res['yardstick']}: {res['steps']} RK4 steps at dt {res['dt_ms']:g} "
              f"ms, {res['threads']} threads, {res['repeats']} interleaved repeats (medians), "
              f"load average {res['load_average']['start']:.1f} at the start, "
-             f"{res['load_average']['end']:.1f} at the end"]
+             f"{res['load_average']['end']:.1f} at the end",
+             f"cpu {mach.get('cpu', '?')}: kernels compiled for LLVM target "
+             f"{mach.get('llvm_target') or '?'} (LLVM's own name of this CPU: "
+             f"{mach.get('llvm_host_name') or '?'}), {mach.get('vector_bits', 0)}-bit vectors"]
     if not res["gcc"]:
         lines.append("gcc not found: the C yardstick was not built; the kernel alone")
     else:
@@ -237,18 +294,19 @@ def format_compare(res: dict[str, Any]) -> str:
                      f"on the first {a['members']} members over {a['ms']:g} ms "
                      f"(tolerance {a['tolerance_cm']:g})")
     nan = float("nan")
-    lines.append(f"{'members':>8} {'kernel M/s':>11} {'scalar M/s':>11} {'shared M/s':>11} "
-                 f"{'C M/s':>8} {'kernel/C':>9} {'scalar/C':>9} {'shared/C':>9} "
-                 f"{'kernel/scalar':>14} {'shared/scalar':>14}")
+    cols = [("kernel", "kernel"), ("scalar", "scalar"), ("shared", "shared"), ("c", "C"),
+            ("simd", "SIMD C")]
+    lines.append(f"{'members':>8} " + " ".join(f"{label + ' M/s':>11}" for _, label in cols)
+                 + f" {'kernel/C':>9} {'kernel/SIMD':>12} {'scalar/C':>9} {'shared/C':>9}"
+                 f" {'kernel/scalar':>14}")
     for e in res["sizes"]:
-        rates = [e.get(f"{name}_member_steps_per_s", nan) / 1e6
-                 for name in ("kernel", "scalar", "shared", "c")]
-        ratios = [e.get(key, nan) for key in ("kernel_over_c", "scalar_over_c",
-                                              "shared_over_c")]
-        lines.append(f"{e['n_members']:>8} " + " ".join(f"{r:>11.2f}" for r in rates[:3])
-                     + f" {rates[3]:>8.2f} " + " ".join(f"{r:>9.2f}" for r in ratios)
-                     + f" {e['kernel_over_scalar']:>14.2f} {e['shared_over_scalar']:>14.2f}")
+        rates = [e.get(f"{name}_member_steps_per_s", nan) / 1e6 for name, _ in cols]
+        ratios = [e.get(key, nan) for key in ("kernel_over_c", "kernel_over_simd",
+                                              "scalar_over_c", "shared_over_c")]
+        lines.append(f"{e['n_members']:>8} " + " ".join(f"{r:>11.2f}" for r in rates)
+                     + f" {ratios[0]:>9.2f} {ratios[1]:>12.2f} {ratios[2]:>9.2f}"
+                     f" {ratios[3]:>9.2f} {e['kernel_over_scalar']:>14.2f}")
     lines.append("(member-steps per second; ratios > 1: the first is faster; kernel: members "
                  "in SIMD lanes, scalar: one member per iteration, shared: scalar with "
-                 "shared constants)")
+                 "shared constants; C: vf_ens.c, SIMD C: vf_ens_simd.c)")
     return "\n".join(lines)
