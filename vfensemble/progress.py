@@ -40,3 +40,24 @@ class Progress:
         if self._shown:
             sys.stderr.write("\n")
             sys.stderr.flush()
+
+
+LONG_RUN_S = 60.0  # a run expected to take longer than this says so when it starts
+
+
+def format_duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    if seconds < 2 * 86400:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:.1f} days"
+
+
+def warn_long_run(seconds: float, what: str) -> None:
+    """One line on stderr (terminal or not) for a run expected to exceed LONG_RUN_S."""
+    if seconds > LONG_RUN_S:
+        sys.stderr.write(f"warning: {what} will take about {format_duration(seconds)} at the "
+                         f"speed just measured (Ctrl-C stops it)\n")
+        sys.stderr.flush()

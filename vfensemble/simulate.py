@@ -15,7 +15,7 @@ import numpy as np
 from .ensemble import Ensemble
 from .errors import ParameterError
 from .params import ParameterSet
-from .progress import Progress
+from .progress import Progress, warn_long_run
 from .waveform import Waveform, channel_names
 
 # Default step from the convergence study (README, "Choosing dt"): limit-cycle frequencies
@@ -137,12 +137,19 @@ def iter_chunks(params: ParameterSet | Sequence[ParameterSet] | Ensemble, *,
     size = chunk_members or chunk_size(ens.n, n_samples, states, aero, budget_mb)
     time_ms = np.arange(n_samples) * decim * dt_ms
     bar = Progress(len(ens), "members", enabled=progress)
+    n_chunks = -(-len(ens) // size)
+
+    def estimate(chunk_s: float) -> None:  # after the first chunk's first launch only
+        warn_long_run(chunk_s * n_chunks, f"integrating {len(ens)} member(s) over "
+                      f"{n_steps:,} RK4 steps each ({duration_ms:g} ms at dt {dt_ms:g} ms)")
+
     try:
         for start in range(0, len(ens), size):
             sel = slice(start, min(start + size, len(ens)))
             sub = ens.subset(sel)
             out = run_chunk(sub.values, ens.n, ens.body, ens.aero, y0[sel], n_steps, decim,
-                            dt_ms, n_samples, bound_cm, states, aero)
+                            dt_ms, n_samples, bound_cm, states, aero,
+                            on_estimate=estimate if start == 0 else None)
             div = out.diverged_step >= 0
             at = np.where(div, out.diverged_step * dt_ms, np.nan)
             yield sel, SimulationResult(

@@ -8,6 +8,7 @@ sees Ctrl-C between two launches, so it then acts within about that time on any 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,7 @@ __all__ = ["LANES", "LANES_MAX_N", "UNROLL_MAX_N", "ChunkOutput", "StateLayout",
 
 SLICE_S = 0.5  # target wall time of one launch (s): no measurable loss (README, "Speed")
 FIRST_SLICE_STEPS = 16  # the first launch is short: it measures the speed
+ESTIMATE_AFTER_S = 0.05  # a launch this long times the speed well enough for an estimate
 
 
 @dataclass
@@ -44,7 +46,8 @@ class ChunkOutput:
 def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
               n_steps: int, decim: int, dt_ms: float, n_samples: int, bound_cm: float = 1.0,
               want_states: bool = False, want_aero: bool = False, shared: bool = False,
-              lanes: int | None = None) -> ChunkOutput:
+              lanes: int | None = None,
+              on_estimate: Callable[[float], None] | None = None) -> ChunkOutput:
     """Integrate members `values` (N, P) from states `y0` (N, S) for n_steps RK4 steps.
 
     The result does not depend on how the run is sliced into launches. A member that
@@ -52,6 +55,8 @@ def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
     step. `lanes` and `shared` select the kernel's form (see `build`; the bench measures
     the forms against each other). For
     n > UNROLL_MAX_N the looped kernel runs (`build_looped`: compile time independent of n).
+    `on_estimate(seconds)` is called once, early, with the wall time the whole chunk is
+    expected to take at the speed measured on a launch after the first (which compiles).
     """
     N = values.shape[0]
     S = StateLayout(n).size
@@ -80,6 +85,10 @@ def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
         elapsed = time.perf_counter() - t0
         if stop >= n_steps:
             break
+        # the first launch also compiles: estimate from the first later one long enough to time
+        if on_estimate is not None and step > 0 and elapsed >= ESTIMATE_AFTER_S:
+            on_estimate(elapsed * n_steps / (stop - step))
+            on_estimate = None
         # next slice: SLICE_S at the speed just measured, growing at most 4x at a time
         todo = max(1, min(4 * (stop - step), int((stop - step) * SLICE_S / max(elapsed, 1e-6))))
         step = stop
