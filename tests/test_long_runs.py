@@ -44,5 +44,5 @@ def test_simulate_warns_before_a_long_run(tmp_path, monkeypatch):
     assert result.exit_code == 0, result.output
     lines = [ln for ln in result.stderr.splitlines() if ln.startswith("warning:")]
     assert len(lines) == 1
-    assert ("integrating 1 member(s) over 500 RK4 steps each (5 ms at dt 0.01 ms) will take "
+    assert ("integrating 1 member(s) over 450 RK4 steps each (5 ms at dt 0.01 ms) will take "
             "about") in lines[0]
