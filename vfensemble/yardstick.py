@@ -87,17 +87,28 @@ IMPLS = {"c": ("vf_ens.c", "vf_ensemble"), "simd": ("vf_ens_simd.c", "vf_ensembl
 
 
 def cpu_name(cpuinfo: str = "/proc/cpuinfo") -> str:
-    """The processor's model name (as /proc/cpuinfo gives it), else the platform's word."""
+    """The processor's model name with its family and model numbers, as /proc/cpuinfo gives
+    them (a virtual machine may name only the vendor: "AMD EPYC (family 26, model 2)"),
+    else the platform's word."""
     import platform
 
+    fields: dict[str, str] = {}
     try:
         with open(cpuinfo) as fh:
             for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
+                key, _, value = line.partition(":")
+                key = key.strip()
+                if key in ("model name", "cpu family", "model") and key not in fields:
+                    fields[key] = value.strip()
+                if not line.strip() and fields:
+                    break
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    if "model name" not in fields:
+        return platform.processor() or platform.machine()
+    extra = ", ".join(f"{k.replace('cpu ', '')} {fields[k]}" for k in ("cpu family", "model")
+                      if k in fields)
+    return f"{fields['model name']} ({extra})" if extra else fields["model name"]
 
 
 def machine() -> dict[str, Any]:
