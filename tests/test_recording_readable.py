@@ -76,7 +76,8 @@ def test_every_region_panel_has_axes_and_ticks(rrd):
                                     "profile_Q_ap": ("Q_ap", "Δχ²")}.items():
         root = f"/region/{panel}"
         assert "ViewCoordinates:xyz" in entities[root][0].schema.names
-        assert f"{root}/frame/border" in entities
+        assert {f"{root}/frame/border", f"{root}/frame/tick_marks", f"{root}/frame/grid"} <= set(
+            entities)
         ticks = [t for row in _column(entities[f"{root}/frame/ticks"], "Points3D:labels")
                  for t in row]
         assert f"{x_name} →" in ticks and f"↑ {y_name}" in ticks, ticks

@@ -24,6 +24,10 @@ FRAME_RGB = (150, 150, 150)
 TEXT_RGB = (235, 235, 235)  # labels are drawn in their point's colour on the dark viewer
 BOUNDARY_RGB = (0, 0, 0)
 HALO_RGB = (255, 255, 255)
+# How far a label's point is lifted, in units of the frame's larger side, so that the label
+# (which the viewer hangs below its point) is centred where it belongs.
+LABEL_LIFT = 0.04
+GRID_RGB = (70, 70, 70)
 
 
 @dataclass(frozen=True)
@@ -72,7 +76,7 @@ class Frame:
         w, h, u = self.width(), self.height(), self.unit()
         left, top = self.corner()
         x0, x1 = left - 0.14 * u, left + w + 0.55 * u
-        y0, y1 = top - h - 0.14 * u, top + 0.07 * u
+        y0, y1 = top - h - 0.14 * u, top + 0.12 * u
         cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
         # The viewer's field of view is about 58 degrees: at distance d it shows about
         # 1.1 d; fit the larger side with some room.
@@ -109,13 +113,17 @@ def _ticks(lo: float, hi: float, n: int = 5) -> np.ndarray:
 
 
 def _text(rec: rr.RecordingStream, entity: str, pos: np.ndarray, labels: Sequence[str]) -> None:
-    """Labels shown at scene positions (tiny points: a label is centred on its point)."""
+    """Labels shown at scene positions (tiny points). The viewer centres a label
+    horizontally on its point and hangs it below the point (measured on screenshots: its
+    centre about 20 px lower); callers that want a label level with something lift it."""
     rec.log(entity, rr.Points3D(pos, labels=list(labels), colors=[TEXT_RGB],
                                 radii=rr.Radius.ui_points(0.5), show_labels=True), static=True)
 
 
-def send_frame(rec: rr.RecordingStream, entity: str, frame: Frame) -> None:
-    """The frame's border, tick labels and axis names (`entity`/border, /ticks)."""
+def send_frame(rec: rr.RecordingStream, entity: str, frame: Frame, grid: bool = False) -> None:
+    """The frame's border, tick labels, tick marks and axis names (`entity`/border,
+    /ticks, /tick_marks); with `grid`, faint lines across the frame at every tick
+    (`entity`/grid: for charts, not over filled cells)."""
     (x0, x1), (y0, y1) = frame.x_range, frame.y_range
     border = frame.scene([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], layer=1)
     rec.log(f"{entity}/border", rr.LineStrips3D([border], colors=[FRAME_RGB],
@@ -123,12 +131,29 @@ def send_frame(rec: rr.RecordingStream, entity: str, frame: Frame) -> None:
     xt, yt = _ticks(x0, x1), _ticks(y0, y1)
     u = frame.unit()
     below, left = np.array([0.0, -0.035 * u, 0.0]), np.array([-0.06 * u, 0.0, 0.0])
+    # y tick labels lifted so that they sit level with their tick (`_text`).
+    lift = np.array([0.0, LABEL_LIFT * u, 0.0])
     pos = np.vstack([frame.scene(xt, np.full(xt.size, y0)) + below,
-                     frame.scene(np.full(yt.size, x0), yt) + left,
+                     frame.scene(np.full(yt.size, x0), yt) + left + lift,
                      frame.scene([0.5 * (x0 + x1)], [y0]) + 2.6 * below,
-                     frame.scene([x0], [y1]) - below])
+                     frame.scene([x0], [y1]) - 2.0 * below])  # above the top tick
     _text(rec, f"{entity}/ticks", pos, [f"{v:.4g}" for v in xt] + [f"{v:.4g}" for v in yt]
           + [f"{frame.x_name} →", f"↑ {frame.y_name}"])
+    # Tick marks outside the border: where a value lies, whatever the labels' placement.
+    mark = 0.015 * u
+    xs = frame.scene(xt, np.full(xt.size, y0), layer=1)
+    ys = frame.scene(np.full(yt.size, x0), yt, layer=1)
+    marks = ([np.stack([p, p - [0.0, mark, 0.0]]) for p in xs]
+             + [np.stack([p, p - [mark, 0.0, 0.0]]) for p in ys])
+    rec.log(f"{entity}/tick_marks", rr.LineStrips3D(marks, colors=[FRAME_RGB],
+                                                     radii=rr.Radius.ui_points(1.0)),
+            static=True)
+    if grid:
+        lines = ([frame.scene([x, x], [y0, y1], layer=0.5) for x in xt]
+                 + [frame.scene([x0, x1], [y, y], layer=0.5) for y in yt])
+        rec.log(f"{entity}/grid", rr.LineStrips3D(lines, colors=[GRID_RGB],
+                                                   radii=rr.Radius.ui_points(0.5)),
+                static=True)
 
 
 def send_legend(rec: rr.RecordingStream, entity: str, frame: Frame, labels: Sequence[str],
@@ -146,11 +171,12 @@ def send_legend(rec: rr.RecordingStream, entity: str, frame: Frame, labels: Sequ
                                half_sizes=np.tile([half, half, 0.0], (n, 1)),
                                fill_mode="solid", colors=colors, class_ids=class_ids,
                                labels=list(labels), show_labels=False), static=True)
-    # Names right of the swatches by about half a label's width (labels are centred).
-    pos = np.c_[cx + 0.16 * u, cy, np.zeros(n)]
+    # Names right of the swatches by about half a label's width (labels are centred), lifted
+    # by about half a row so that each hangs level with its swatch (`_text`).
+    pos = np.c_[cx + 0.16 * u, cy + 0.45 * step, np.zeros(n)]
     texts = list(labels)
     if title:
-        pos = np.vstack([[[left + w + 0.24 * u, top - 0.5 * step, 0.0]], pos])
+        pos = np.vstack([[[left + w + 0.24 * u, top - 0.05 * step, 0.0]], pos])
         texts = [title] + texts
     _text(rec, f"{entity}/names", pos, texts)
 

@@ -70,7 +70,7 @@ def write_analysis(path: str | Path, wf: Any, features: dict[str, Any],
         freq = np.asarray(features["_freq_hz"])
         amp = np.asarray(features["_amplitude"])
         view_coordinates(rec, "spectra")
-        send_frame(rec, "spectra/frame", frame)
+        send_frame(rec, "spectra/frame", frame, grid=True)
         for i, name in enumerate(wf.channels):
             color = LEFT_RGB if i < n else RIGHT_RGB
             rec.log(f"spectra/{name}", rr.LineStrips3D(

@@ -112,7 +112,7 @@ def _log_region(rec: rr.RecordingStream, reg, frames: dict[str, Frame]) -> None:
 
     plane = frames["plane"]
     view_coordinates(rec, "region/plane")
-    send_frame(rec, "region/plane/frame", plane)
+    send_frame(rec, "region/plane/frame", plane, grid=True)
     _marks(rec, "region/plane/grid", plane, ql[ok], qa[ok], colors[ok],
            [h for h, o in zip(hover, ok, strict=True) if o], 3.0)
     best = ok & (kinds == "optimum")
@@ -134,7 +134,7 @@ def _log_region(rec: rr.RecordingStream, reg, frames: dict[str, Frame]) -> None:
         frame, root = frames[axis], f"region/profile_{axis}"
         top = frame.y_range[1]
         view_coordinates(rec, root)
-        send_frame(rec, f"{root}/frame", frame)
+        send_frame(rec, f"{root}/frame", frame, grid=True)
         shown = np.minimum(dchi, top)  # above the axis: on its top edge
         _marks(rec, f"{root}/points", frame, x[ok], shown[ok], colors[ok],
                [h for h, o in zip(hover, ok, strict=True) if o], 2.5)
