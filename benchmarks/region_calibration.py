@@ -20,8 +20,8 @@ from vfensemble.ensemble import Ensemble
 from vfensemble.kernels import init
 from vfensemble.params import ParameterSet, nominal, params_from_mapping
 from vfensemble.tuning.objective import Objective, Tracker
-from vfensemble.tuning.region import RegionSpec
 from vfensemble.tuning.scoring import FINE, SETTLED, Tolerances
+from vfensemble.tuning.spec import RegionSpec
 from vfensemble.tuning.tune import tune
 from vfensemble.tuning.twins import CALIBRATION_DIR, calibration_sets
 from vfensemble.waveform import read_waveform
@@ -67,8 +67,7 @@ def main() -> None:
     ap.add_argument("--json", default=None, help="append one JSON line per twin here")
     args = ap.parse_args()
     init("cpu")
-    spec = RegionSpec(n_lr=args.grid, n_ap=args.grid, n_joint=(args.grid + 1) // 2,
-                      max_iterations=args.iterations)
+    spec = RegionSpec.of_grid(args.grid, args.iterations)
     hits = {"Q_lr": 0, "Q_ap": 0, "both": 0}
     names = args.names.split(",")
     print("twin class Q_lr_true Q_lr_region Q_ap_true Q_ap_region covers pieces "

@@ -7,12 +7,7 @@ each from the nominal set. Not a test: timings on a shared machine are noisy.
     python benchmarks/tune_bench.py --subjects P1,U1,U2,U4 --methods global \
         --budget 8000 --starts 4 --data-start --json benchmarks/results/tune_bench.jsonl
 
-    python benchmarks/tune_bench.py --polish --json benchmarks/results/polish_bench.jsonl
-
-`--polish`: the least-squares polish (scipy's least_squares with the one-launch Jacobian)
-against the in-house Levenberg-Marquardt (`optimizers.BatchLM`), from the same perturbed
-starts of the H3, P1 and U1 twins' generating sets (settled window, WIDE_DIMENSIONS, 600
-members each): J reached, members and wall time.
+The polish comparison is benchmarks/polish_bench.py.
 
 Results (one JSON line per tune, with the generating set's own J on the same window):
 `benchmarks/results/tune_bench.jsonl`, tabulated in the README ("Speed", tuning). On 2
@@ -32,38 +27,6 @@ from vfensemble.tuning.twins import SYNTHETIC_DIR
 from vfensemble.waveform import read_waveform
 
 
-def polish_bench(json_path: str | None) -> None:
-    import numpy as np
-
-    from vfensemble.ensemble import Ensemble
-    from vfensemble.tuning.global_search import polish
-    from vfensemble.tuning.objective import SETTLED, Objective, Tolerances, Tracker
-    from vfensemble.tuning.space import WIDE_DIMENSIONS, space
-
-    print("subject start method J_start J_end J_true members wall_s", flush=True)
-    for sid in ("H3", "P1", "U1"):
-        wf = read_waveform(SYNTHETIC_DIR / f"{sid}.csv")
-        sp = space(subject(sid), WIDE_DIMENSIONS)
-        j_true = float(Objective(wf, SETTLED, Tolerances(), Tracker())(
-            Ensemble.from_sets([subject(sid)])).objective[0])
-        for k in range(2):
-            x0 = np.clip(0.5 + 0.04 * np.random.default_rng(k).standard_normal(sp.dim), 0, 1)
-            for method in ("lsq", "batch"):
-                obj = Objective(wf, SETTLED, Tolerances(), Tracker())
-                j0 = float(obj(sp.ensemble(x0[None])).objective[0])
-                t0 = time.perf_counter()
-                j, _, used, why = polish(obj, sp, x0, 600, method=method)
-                wall = time.perf_counter() - t0
-                row = {"subject": sid, "start": k, "method": method, "J_start": j0,
-                       "J_end": j, "J_true": j_true, "members": used, "wall_s": wall,
-                       "reason": why}
-                print(f"{sid} {k} {method} {j0:.3f} {j:.3f} {j_true:.3f} {used} {wall:.1f}",
-                      flush=True)
-                if json_path:
-                    with open(json_path, "a") as fh:
-                        fh.write(json.dumps(row) + "\n")
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--subjects", default=",".join(subject_ids()))
@@ -73,12 +36,8 @@ def main() -> None:
     ap.add_argument("--starts", type=int, default=1)
     ap.add_argument("--data-start", action="store_true")
     ap.add_argument("--json", default=None, help="append one JSON line per tune here")
-    ap.add_argument("--polish", action="store_true", help="compare the two polishers")
     args = ap.parse_args()
     init("cpu")
-    if args.polish:
-        polish_bench(args.json)
-        return
     from vfensemble.asymmetry import asymmetry_factors
     from vfensemble.ensemble import Ensemble
     from vfensemble.tuning.objective import Objective, Tolerances, Tracker

@@ -84,3 +84,31 @@ def test_h1_final_numbers_are_the_thesis_error_variables_and_decide_the_toleranc
     again = tune(wf, res.best, method="thesis", tol=strict, budget=1)
     assert again.report["final"]["reached_tolerances"] is False
     assert again.report["final"]["f_err_hz"] == pytest.approx(final["f_err_hz"], rel=1e-9)
+
+
+def test_the_report_uses_the_noise_the_user_gave_not_one_pixel():
+    """The near-optimal members (the uncertainty) lie within J_best plus the noise floor:
+    the J that the camera noise alone gives. With `--noise-px 3` that floor is three
+    pixels', not one pixel's (the report used one pixel whatever the user said)."""
+    from vfensemble.tuning.objective import pixel_cm_of
+    from vfensemble.tuning.report import finish
+    from vfensemble.tuning.spec import Noise, TuneSpec
+    from vfensemble.tuning.stage import StageResult
+
+    wf = read_waveform(SYNTHETIC_DIR / "H1.csv")
+    px = pixel_cm_of(wf)
+    obj = Objective(wf, FINE, Tolerances(), Tracker())
+    sets = [subject("H1"), subject("H1").replace(m=subject("H1").m * 1.01), nominal()]
+    ev = obj(Ensemble.from_sets(sets))
+    stage = StageResult("global", sets[0], ev.row(0), 3, 0.0, True, [], obj)
+    reps = {k: finish(wf, sets[0], [stage], Tracker(), TuneSpec(noise=noise)).report
+            for k, noise in (("one", Noise()), ("three", Noise.of_options(wf, noise_px=3.0)))}
+    one, three = reps["one"], reps["three"]
+    assert one["noise"]["cm"] == pytest.approx(px)
+    assert "1 pixel" in one["noise"]["source"]
+    assert three["noise"]["cm"] == pytest.approx(3.0 * px)
+    assert "--noise-px 3" in three["noise"]["source"]
+    assert three["noise"]["objective"] == pytest.approx(obj.noise_floor(3.0 * px))
+    assert three["uncertainty"]["noise_objective"] == three["noise"]["objective"]
+    # Three pixels of noise hide more than one pixel does.
+    assert three["noise"]["objective"] > 2.0 * one["noise"]["objective"] > 0.0

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from vfensemble.params import nominal
-from vfensemble.tuning.objective import Tolerances, Tracker
+from vfensemble.tuning.objective import Tracker
 from vfensemble.tuning.space import reflect, space
+from vfensemble.tuning.spec import FitSpec, SearchSpec
 from vfensemble.tuning.tune import tune
 from vfensemble.tuning.twins import SYNTHETIC_DIR
 from vfensemble.waveform import read_waveform
@@ -56,8 +57,8 @@ def test_global_search_is_deterministic_for_a_seed():
     from vfensemble.tuning.objective import COARSE
 
     wf = read_waveform(SYNTHETIC_DIR / "H1.csv")
-    runs = [global_search(wf, nominal(), Tolerances(), Tracker(), budget=49, seed=7,
-                          lengths=COARSE) for _ in range(2)]
+    runs = [global_search(wf, nominal(), Tracker(), FitSpec(COARSE), budget=49, seed=7)
+            for _ in range(2)]
     assert np.array_equal(runs[0].best.to_vector(), runs[1].best.to_vector())
     assert runs[0].members == 49
     assert runs[0].row["objective"] <= runs[0].objective.archive()[1][0]
@@ -71,8 +72,9 @@ def test_stalled_runs_restart_with_a_doubled_population_within_the_budget():
     # No local phase, so the whole budget is CMA-ES's; with a one-generation stall rule the
     # first run stalls long before 600 members (its best would have to improve in every
     # generation otherwise), whatever the floating-point path of this machine.
-    res = global_search(wf, nominal(), Tolerances(), Tracker(), budget=600, seed=7,
-                        lengths=COARSE, stall_generations=1, polish_fraction=0.0)
+    res = global_search(wf, nominal(), Tracker(), FitSpec(COARSE),
+                        SearchSpec(stall_generations=1, polish_fraction=0.0), budget=600,
+                        seed=7)
     runs = [r for r in res.records if r["kind"] == "cma"]
     assert res.members <= 600
     pops = [r["population"] for r in runs]

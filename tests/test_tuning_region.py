@@ -7,6 +7,7 @@ region_calibration.py runs the full region after a full tune."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,20 +15,22 @@ import pytest
 from vfensemble.ensemble import Ensemble
 from vfensemble.errors import SpecError
 from vfensemble.tuning.objective import Objective, Tracker
-from vfensemble.tuning.region import (
-    RegionSpec,
-    _summarize,
+from vfensemble.tuning.region import down_to_symmetry, grid, profile_region
+from vfensemble.tuning.region_result import (
+    ProfilePoints,
+    RegionContext,
     crossing,
-    down_to_symmetry,
-    grid,
-    profile_region,
     shortfall,
+    summarize,
 )
 from vfensemble.tuning.scoring import SETTLED, Tolerances
+from vfensemble.tuning.spec import FitSpec, Noise, RegionSpec
 from vfensemble.tuning.twins import CALIBRATION_DIR, calibration_sets, pixel_cm
 from vfensemble.waveform import read_waveform
 
 MK = (("m", "log", 0.5, 2.0), ("k", "log", 0.5, 2.0))
+# Level 0.95, noise 0.005 cm, best-fit chi2 1000, the seven-mass model.
+CONTEXT = RegionContext(0.95, 0.005, "test", 1000.0, (3, "moving", "global"), iterations=1)
 
 
 def region_of(name: str, n_lr: int, n_ap: int, iterations: int):
@@ -35,8 +38,8 @@ def region_of(name: str, n_lr: int, n_ap: int, iterations: int):
     truth = calibration_sets()[name][0]
     # The profiles start 3 % off the truth in the right fold's masses.
     seed = truth.replace(m=truth.m * np.array([1.0, 1.03])[:, None, None])
-    reg = profile_region(wf, [seed], dims=MK, n_lr=n_lr, n_ap=n_ap, n_joint=0,
-                         max_iterations=iterations)
+    reg = profile_region(wf, [seed], RegionSpec(n_lr=n_lr, n_ap=n_ap, n_joint=0,
+                                                max_iterations=iterations), FitSpec(dims=MK))
     return wf, reg
 
 
@@ -133,9 +136,8 @@ def test_two_basins_are_two_pieces_not_one_interval():
     chi = 1000 + np.array([30.0, 2.0, 0.0, 40.0, 1.0, 3.0, 25.0])
     n = q.size
     vals = np.tile(calibration_sets()["C_healthy_1"][0].to_vector(), (n, 1))
-    reg = _summarize(np.array(["Q_lr"] * n), q, np.full(n, np.nan), q, np.full(n, 1.1), chi,
-                     vals, 1000.0, 0.95, 0.005, "test", True, 0, 0.0, 1, [], None,
-                     (3, "moving", "global"))
+    reg = summarize(ProfilePoints(np.array(["Q_lr"] * n), q, np.full(n, np.nan), q,
+                                  np.full(n, 1.1), chi, vals), CONTEXT)
     pieces = [p for p in reg.pieces if p["axis"] == "Q_lr"]
     assert len(pieces) == 2
     assert pieces[0]["interval"][1] < 1.3 < pieces[1]["interval"][0]
@@ -176,10 +178,10 @@ def test_the_shortfall_widens_the_region_by_what_the_search_may_have_missed():
     q = np.array([1.0, 1.1, 1.2, 1.3])
     chi = 1000 + np.array([30.0, 10.0, 0.0, 30.0])
     vals = np.tile(calibration_sets()["C_healthy_1"][0].to_vector(), (q.size, 1))
-    args = (np.array(["Q_lr"] * q.size), q, np.full(q.size, np.nan), q, np.full(q.size, 1.1),
-            chi, vals, 1000.0, 0.95, 0.005, "test", True, 0, 0.0, 1, [], None,
-            (3, "moving", "global"))
-    plain, wide = _summarize(*args), _summarize(*args, 8.0)
+    pts = ProfilePoints(np.array(["Q_lr"] * q.size), q, np.full(q.size, np.nan), q,
+                        np.full(q.size, 1.1), chi, vals)
+    plain = summarize(pts, CONTEXT)
+    wide = summarize(pts, replace(CONTEXT, shortfall=8.0))
     assert plain.q_lr[0] > 1.1 and wide.q_lr[0] < 1.1
     assert wide.shortfall_chi2 == 8.0 and wide.to_json()["optimizer_shortfall_chi2"] == 8.0
     grid_rows = wide.points["profile"] == "Q_lr"
@@ -206,16 +208,19 @@ def test_grids_continue_down_to_symmetry():
     assert np.array_equal(down_to_symmetry(near), near)
 
 
-@pytest.mark.parametrize("kw, needle", [({"level": 1.0}, "--level"), ({"level": 0.0}, "--level"),
-                                        ({"noise_cm": 0.0}, "--noise-cm"),
-                                        ({"noise_cm": float("nan")}, "--noise-cm")])
-def test_bad_region_options(kw, needle):
+@pytest.mark.parametrize("make, needle", [
+    (lambda: RegionSpec(level=1.0), "--level"), (lambda: RegionSpec(level=0.0), "--level"),
+    (lambda: RegionSpec(max_iterations=0), "--region-iterations"),
+    (lambda: RegionSpec.of_grid(1), "--region-grid"),
+    (lambda: Noise(0.0), "--noise-cm"), (lambda: Noise(float("nan")), "--noise-cm")])
+def test_bad_region_options(make, needle):
     with pytest.raises(SpecError, match=needle):
-        RegionSpec(**kw)
+        make()
 
 
 def test_the_path_to_symmetry_starts_from_a_symmetric_set_of_the_same_scale():
-    from vfensemble.tuning.region import asymmetry_prior, lower_envelope, symmetrized
+    from vfensemble.tuning.region import asymmetry_prior, symmetrized
+    from vfensemble.tuning.region_result import lower_envelope
     from vfensemble.tuning.report import q_factors as factors
     from vfensemble.tuning.space import point_of, space
 

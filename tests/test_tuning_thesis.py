@@ -142,5 +142,4 @@ def test_thesis_start_switches_damping_in_contact():
     sig[0, 0, 2] = 1.046
     mk, kap = segment_factors(sig)
     assert mk[0, 0, 0, 2] == 1.046 and kap[0, 0, 0, 3] == 1.046 and kap[0, 0, 0, 2] == 1.0
-    _, kap_a = segment_factors(sig, "anchor")
-    assert kap_a[0, 0, 0, 3] == 1.046 and np.sum(kap_a != 1.0) == 1
+    assert np.sum(kap != 1.0) == 1

@@ -139,13 +139,8 @@ def tune(
     with guarded():
         from ..errors import SpecError
         from ..tuning.objective import Tolerances
+        from ..tuning.spec import Noise, RegionSpec, TuneSpec
 
-        if budget is not None and budget < 1:
-            raise SpecError(f"--budget: must be a positive number of members, got {budget}")
-        if not time_weight > 0:
-            raise SpecError(f"--time-weight: must be a number > 0, got {time_weight}")
-        if starts < 1:
-            raise SpecError(f"--starts: must be a positive number of searches, got {starts}")
         if px_cm is not None:
             if cm_per_px is not None:
                 raise SpecError("give --cm-per-px only (--px-cm is its old name)")
@@ -156,29 +151,17 @@ def tune(
             warnings.warn("--px-cm is now called --cm-per-px (the old name goes in the next "
                           "release)", VfWarning, stacklevel=1)
             cm_per_px = px_cm
-        from ..tuning.region import RegionSpec, check_level, check_noise
-
-        check_level(level)
-        check_noise(noise_px, "--noise-px")
-        check_noise(noise_cm, "--noise-cm")
-        if noise_px is not None and noise_cm is not None:
-            raise SpecError("give only one of --noise-px and --noise-cm")
-        if region_grid < 2:
-            raise SpecError(f"--region-grid: must be at least 2, got {region_grid}")
-        if region_iterations < 1:
-            raise SpecError(f"--region-iterations: must be at least 1, got {region_iterations}")
-        tol = Tolerances(tol_f, tol_h, tol_a)
-        target = load_target(waveform, cm_per_px)
-        ps = start_set(model.value, start, subject)
-        region = None
+        # The specs check their options, once, before anything is written.
+        region = None if no_region else RegionSpec.of_grid(region_grid, region_iterations,
+                                                           level)
         if data_start is None:
             data_start = not no_region and method.value != "thesis"
-        if not no_region:
-            noise, source = noise_of(target, noise_px, noise_cm)
-            region = RegionSpec(level=level, noise_cm=noise, noise_source=source,
-                                n_lr=region_grid, n_ap=region_grid,
-                                n_joint=(region_grid + 1) // 2,
-                                max_iterations=region_iterations)
+        target = load_target(waveform, cm_per_px)
+        spec = TuneSpec(method=method.value, tol=Tolerances(tol_f, tol_h, tol_a),
+                        budget=budget, seed=seed, dt_ms=dt, data_start=data_start,
+                        starts=starts, time_weight=time_weight,
+                        noise=Noise.of_options(target, noise_px, noise_cm), region=region)
+        ps = start_set(model.value, start, subject)
         from ..io import staged_outputs
         from ..kernels import init
 
@@ -186,25 +169,7 @@ def tune(
         # Ctrl-C keeps the staged best set so far (params.toml), as it always did.
         with staged_outputs(final, OUTPUTS, keep_on_interrupt=True) as stage:
             init("cpu", None)
-            run(target, ps, method.value, tol, budget, seed, dt, stage, data_start=data_start,
-                starts=starts, time_weight=time_weight, shown=final, region=region)
-
-
-def noise_of(target, noise_px: float | None, noise_cm: float | None
-             ) -> tuple[float | None, str]:
-    """(noise cm or None: from the data, where it came from) of the noise options."""
-    from ..errors import SpecError
-    from ..tuning.objective import pixel_cm_of
-
-    if noise_cm is not None:
-        return noise_cm, "--noise-cm"
-    if noise_px is None:
-        return None, ""
-    px = pixel_cm_of(target)
-    if not px == px:
-        raise SpecError(f"--noise-px: {target.source} states no cm per pixel; give --cm-per-px "
-                        "or --noise-cm")
-    return noise_px * px, f"--noise-px {noise_px:g} x {px:.6g} cm per pixel"
+            run(target, ps, spec, stage, shown=final)
 
 
 def write_params(out: Path, ps, info: dict | None = None, name: str = "params.toml") -> Path:
@@ -231,11 +196,9 @@ def write_region(path: Path, reg) -> Path:
     return write_atomic(path, lambda p: pq.write_table(table, p))
 
 
-def run(target, ps, method: str, tol, budget, seed: int, dt, out: Path,
-        data_start: bool = False, starts: int = 1, time_weight: float = 1.0,
-        shown: Path | None = None, region=None) -> None:
-    """Tune and write the result files into `out`; the summary names `shown` (the final
-    folder when `out` is a staging folder)."""
+def run(target, ps, spec, out: Path, shown: Path | None = None) -> None:
+    """Tune as `spec` (a TuneSpec) says and write the result files into `out`; the summary
+    names `shown` (the final folder when `out` is a staging folder)."""
     from ..io import write_json_atomic, write_text_atomic
     from ..recording.tuning import write_tuning
     from ..tuning.report import report_markdown
@@ -246,15 +209,13 @@ def run(target, ps, method: str, tol, budget, seed: int, dt, out: Path,
         write_params(out, best.replace(name="tuned"), {"stage": stage,
                                                         "objective": row["objective"]})
 
-    if region is not None:
+    if spec.region is not None:
         from dataclasses import replace
 
         # Ctrl-C during the region leaves the grid points so far, marked incomplete.
-        region = replace(region, on_progress=lambda reg: write_region(out / "region.parquet",
-                                                                      reg))
-    res = tune_fn(target, ps, method=method, tol=tol, budget=budget, seed=seed, dt_ms=dt,
-                  on_improve=improved, data_start=data_start, starts=starts,
-                  time_weight=time_weight, region=region)
+        spec = replace(spec, region=replace(spec.region, on_progress=lambda reg: write_region(
+            out / "region.parquet", reg)))
+    res = tune_fn(target, ps, spec, on_improve=improved)
     best = res.best.replace(name="tuned")
     write_params(out, best, {"stage": "final", "objective": res.report["final"]["objective"]})
     if res.region is not None:

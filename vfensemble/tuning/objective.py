@@ -108,13 +108,12 @@ class Tracker:
 
 
 class Objective:
-    """J and the error variables of ensembles against `target` on one stage's lengths."""
+    """J and the error variables of ensembles against `target` on one stage's lengths (J's
+    time weight w is the tracker's: one for every objective of a tune)."""
 
     def __init__(self, target: Waveform, lengths: Lengths, tol: Tolerances,
-                 tracker: Tracker, dt_ms: float | None = None, fit_f0: bool = False,
-                 time_weight: float | None = None) -> None:
-        time_weight = tracker.time_weight if time_weight is None else time_weight
-        self.xp = experiment(target, lengths, tol, time_weight)
+                 tracker: Tracker, dt_ms: float | None = None, fit_f0: bool = False) -> None:
+        self.xp = experiment(target, lengths, tol, tracker.time_weight)
         self.lengths, self.fs, self.exp = self.xp.lengths, self.xp.fs, self.xp.exp
         self.tol, self.short, self.time_weight = tol, self.xp.short, self.xp.time_weight
         self.fit_f0 = fit_f0

@@ -12,9 +12,11 @@ launch for a whole batch of points.
 
   for several λ each, keeping each problem's best trial; λ shrinks after a success and
   grows after a failure.
-- `lsq_polish`: one problem, `scipy.optimize.least_squares` (trust-region reflective, box
-  bounds) with a `jac` callable that computes the forward-difference Jacobian in one
-  launch of D points (the base point's residual is the one just evaluated).
+
+`BatchLM` with one problem is also the global search's polish: against
+`scipy.optimize.least_squares` with a one-launch Jacobian it reached a lower J from 4 of 6
+perturbed twin starts in 1.7 times less wall time (benchmarks/polish_bench.py,
+benchmarks/results/polish.md).
 
 A residual function maps points (M, D) of problems `owner` (M,) to residuals (M, R) in one
 launch; rows that are not
@@ -30,7 +32,6 @@ from dataclasses import dataclass
 
 import cma
 import numpy as np
-from scipy.optimize import least_squares
 
 from .objective import BudgetExhausted
 
@@ -182,46 +183,3 @@ class BatchLM:
             if on_iteration is not None:
                 on_iteration(best_x, it)
         return LMResult(best_x, best_c, used, it, reason)
-
-
-def lsq_polish(residuals: Residuals, x0: np.ndarray, budget: int, label: str = "polish",
-               fd_step: float = FD_STEP, ftol: float = 1e-4) -> LMResult:
-    """`scipy.optimize.least_squares` (method "trf", bounds [0, 1]) from x0 (D,) for at most
-    `budget` members; its `jac` computes the forward-difference Jacobian at the point just
-    evaluated in one launch of D points. Never returns a point worse than its start."""
-    x0 = np.clip(np.asarray(x0, dtype=np.float64), 0.0, 1.0)
-    d = x0.size
-    state = {"used": 0, "x": None, "r": None, "best": (np.inf, x0.copy()), "it": 0}
-
-    def charge(n: int) -> None:
-        if state["used"] + n > budget:
-            raise BudgetExhausted("polish budget spent")
-        state["used"] += n
-
-    def fun(x: np.ndarray) -> np.ndarray:
-        charge(1)
-        state["it"] += 1
-        r, _ = residuals(x[None], np.zeros(1, dtype=int), f"{label} step {state['it']}")
-        c = float(np.sum(r[0] ** 2))
-        if c < state["best"][0]:
-            state["best"] = (c, x.copy())
-        state["x"], state["r"] = x.copy(), r[0]
-        return r[0]
-
-    def jac(x: np.ndarray) -> np.ndarray:
-        r0 = state["r"] if state["x"] is not None and np.array_equal(state["x"], x) else fun(x)
-        h = np.where(x > 0.5, -fd_step, fd_step)
-        charge(d)
-        r, _ = residuals(x[None] + np.diag(h), np.zeros(d, dtype=int),
-                         f"{label} step {state['it']}: Jacobian")
-        return ((r - r0[None]) / h[:, None]).T
-
-    reason = "converged"
-    try:
-        out = least_squares(fun, x0, jac=jac, bounds=(0.0, 1.0), method="trf",
-                            ftol=ftol, xtol=1e-6, gtol=1e-8, x_scale=1.0)
-        reason = out.message
-    except BudgetExhausted:
-        reason = "member budget reached"
-    c, x = state["best"]
-    return LMResult(x[None], np.array([c]), state["used"], state["it"], reason)

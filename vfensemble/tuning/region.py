@@ -1,5 +1,5 @@
-"""The region of the (Q_lr, Q_ap) plane (MODEL.md section 5) that a waveform allows at its
-noise level: profile likelihood (Raue et al. 2009, Bioinformatics 25:1923).
+"""The region of the (Q_lr, Q_ap) plane (docs/model.md, eqs. 5.11-5.14) that a waveform
+allows at its noise level: profile likelihood (Raue et al. 2009, Bioinformatics 25:1923).
 
 Likelihood: Gaussian camera noise of rms σ (cm) on the aligned edge waveforms, so
 −2 log L = χ² = Σ (x_e − x_m)² / σ² over the member's aligned window (`scoring`'s
@@ -24,7 +24,7 @@ twice its iterations in launches. Each grid point runs from the `PROFILE_STARTS`
 sets nearest its target on the plane (the best fit, any other near-optimal sets given:
 look-alikes of other basins, and the path's optima below), and keeps the lower result.
 
-Before the profiles, a path from the best fit towards symmetry (step 2b): LM on χ² plus
+Before the profiles, a path from the best fit towards symmetry (`path_to_symmetry`): LM on χ² plus
 a Gaussian prior on the log-asymmetry of m and k of decreasing σ (`PRIOR_PATH`), from the
 best fit and from the best fit made symmetric, and from the best fit under a prior on its
 anterior/posterior or its left/right asymmetry alone (`asymmetry_prior`'s `along`), so that
@@ -59,150 +59,63 @@ threshold, so within both 1-D profiles), so that a direction the edges do not co
 stays near symmetry instead of drifting to a search bound. Class probabilities
 (`vfensemble.classify`): the classifier's posteriors at every profile point, averaged with
 the likelihood weights exp(−Δχ²/2).
+
+The steps, each a function of its inputs: `polish_seeds`, `fit_noise` (σ and the AR(1)
+factor), `path_to_symmetry`, `profile_grid` and the profiles' batched LM (`run_profiles`),
+read out by `region_result.summarize` into a `Region`. The profile problem itself (pure
+residuals at a given noise) is `profile.ProfileProblem`.
 """
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
 
-from ..asymmetry import factors_from_arrays
-from ..ensemble import Ensemble
 from ..errors import SpecError
 from ..params import ParameterSet
 from ..waveform import Waveform
-from .objective import FINE, Lengths, Objective, Tolerances, Tracker
-from .optimizers import BatchLM
-from .space import DIMENSIONS, Space, point_of, space
+from .objective import Objective, Tracker
+from .optimizers import BatchLM, LMResult
+from .profile import Batch, Members, Prior, ProfileProblem, ProfileRun, q_of
+from .region_result import (
+    ProfilePoints,
+    Region,
+    RegionContext,
+    met_constraint,
+    shortfall,
+    summarize,
+)
+from .space import Space, point_of, space
+from .spec import FitSpec, Noise, RegionSpec
 
-LEVEL = 0.95
-# δ: 0.5 % off the grid value of Q costs as much as one σ of noise (a stiffer penalty
-# leaves LM ill-conditioned; a grid point that stops short counts at its own Q, module
-# docstring); the envelope counts a member for a grid point within REACHED_LOG of its value.
-CONSTRAINT_LOG = 5e-3
-REACHED_LOG = 1e-2
 SPAN_LOG = 0.3  # grids reach exp(±0.3) (×0.74..×1.35) around the best fit's Q
-NON_VIBRATING = 1e6  # χ² given to a member that does not vibrate
 # LM iterations for the seeds before the profiles (until converged, at most this many):
 # profiles around a seed that is not at its optimum wander off with the first better member.
 POLISH_ITERATIONS = 30
 # σ (log units) of the Gaussian priors on the asymmetry of m and k along the path to the
-# least asymmetric fits (step 2b), weakest first: 0.3 costs one χ² unit per coordinate 35 %
-# off its fold/segment mean (nothing where the edges constrain), 0.03 a hundred.
+# least asymmetric fits, weakest first: 0.3 costs one χ² unit per coordinate 35 % off its
+# fold/segment mean (nothing where the edges constrain), 0.03 a hundred.
 PRIOR_PATH = (0.3, 0.1, 0.03)
 PATH_ITERATIONS = 8
+# The path's starts and their priors: the best fit and the best fit made symmetric under a
+# prior on all asymmetry; the best fit under one on its anterior/posterior asymmetry only,
+# and on its left/right only (`asymmetry_prior`'s `along`).
+PATH_ALONG = ("both", "both", "ap", "lr")
 PATH_DELTA = 50.0  # χ² above the best fit within which a path point can centre grids
 SEPARATE_LOG = 0.5 * SPAN_LOG  # a second centre closer than this adds no grid
 # 1-D grids continue from their lowest value down to symmetry (Q = 1) in steps of at most
 # this (log Q): symmetry is what a clinical reading asks about first, and a best fit that
 # drifted along a direction the edges do not constrain leaves it beyond SPAN_LOG.
 SYMMETRY_STEP_LOG = 0.1
-BIN_LOG = 0.01  # bins (log Q) of the profiles' lower envelopes
 # Starts per grid point: its nearest seeds. A constrained LM from one start stalls in the
 # first side basin on its way; the envelope keeps the lower of the runs.
 PROFILE_STARTS = 3
-SHORTFALL_QUANTILE = 0.95  # `shortfall`: this quantile of the lowest start's shortfall
-
-
-@dataclass(frozen=True)
-class RegionSpec:
-    """How `tune` computes the region: level, noise (cm; None: from the data) and where it
-    came from, grid sizes, LM iterations, member budget, and a progress hook (the CLI
-    writes region.parquet from it)."""
-
-    level: float = LEVEL
-    noise_cm: float | None = None
-    noise_source: str = ""
-    n_lr: int = 7
-    n_ap: int = 7
-    n_joint: int = 4
-    max_iterations: int = 8
-    budget: float = np.inf
-    on_progress: Callable[[Region], None] | None = None
-
-    def __post_init__(self) -> None:
-        check_level(self.level)
-        check_noise(self.noise_cm)
-
-
-@dataclass
-class Region:
-    """What `profile_region` found (module docstring). `points`: one entry per grid point
-    (columns of region.parquet)."""
-
-    level: float
-    noise_cm: float
-    noise_source: str
-    threshold_1d: float
-    threshold_2d: float
-    chi2_min: float
-    points: dict[str, np.ndarray]
-    pieces: list[dict]
-    q_lr: list[float]
-    q_ap: list[float]
-    class_probabilities: dict[str, float]
-    parsimonious: ParameterSet | None
-    parsimonious_q: dict[str, float]
-    complete: bool
-    members: int
-    wall_s: float
-    iterations: int
-    method: str = "profile likelihood (Raue et al. 2009), batched Levenberg-Marquardt"
-    notes: list[str] = field(default_factory=list)
-    # With a given noise: is the best fit as good as that noise allows? (chi2_min, dof,
-    # p_value of χ²_dof ≥ chi2_min); None when the noise comes from the fit itself.
-    goodness_of_fit: dict | None = None
-    # `shortfall`: how far above their constrained optima the profile values may lie (χ²),
-    # subtracted before the thresholds, and from how many grid points' pairs of starts.
-    shortfall_chi2: float = 0.0
-    shortfall_pairs: int = 0
-
-    def frame(self):
-        """region.parquet's table: one row per grid point."""
-        import pandas as pd
-
-        return pd.DataFrame({k: np.asarray(v) for k, v in self.points.items()})
-
-    def to_json(self) -> dict[str, Any]:
-        """report.json's `asymmetry_region`."""
-        return {"level": self.level, "Q_lr": self.q_lr, "Q_ap": self.q_ap,
-                "pieces": self.pieces, "method": self.method, "noise_cm": self.noise_cm,
-                "noise_source": self.noise_source, "chi2_min": self.chi2_min,
-                "threshold_1d": self.threshold_1d, "threshold_2d": self.threshold_2d,
-                "parsimonious": self.parsimonious_q, "complete": self.complete,
-                "grid_points": int(self.points["profile"].size), "members": self.members,
-                "wall_s": self.wall_s, "iterations": self.iterations, "notes": self.notes,
-                "goodness_of_fit": self.goodness_of_fit,
-                "optimizer_shortfall_chi2": self.shortfall_chi2,
-                "optimizer_shortfall_pairs": self.shortfall_pairs}
-
-
-def check_level(level: float) -> float:
-    if not (np.isfinite(level) and 0.0 < level < 1.0):
-        raise SpecError(f"--level: must be a number in (0, 1), got {level!r}")
-    return float(level)
-
-
-def check_noise(noise_cm: float | None, what: str = "--noise-cm") -> float | None:
-    if noise_cm is None:
-        return None
-    if not (np.isfinite(noise_cm) and noise_cm > 0):
-        raise SpecError(f"{what}: must be a finite number > 0, got {noise_cm!r}")
-    return float(noise_cm)
-
-
-def q_of(values: np.ndarray, n: int, body: str, aero: str) -> tuple[np.ndarray, np.ndarray]:
-    """(Q_lr, Q_ap) (M,) of parameter vectors (M, P) (eqs. 5.11-5.14)."""
-    ens = Ensemble(np.atleast_2d(values), n, body, aero, validate=False)
-    q = factors_from_arrays(ens["m"], ens["k"])
-    return np.asarray(q["Q_lr"], dtype=float), np.asarray(q["Q_ap"], dtype=float)
 
 
 def symmetrized(ps: ParameterSet) -> ParameterSet:
@@ -217,8 +130,7 @@ def symmetrized(ps: ParameterSet) -> ParameterSet:
     return ps.replace(name=f"{ps.name or 'set'} (symmetrized)", **out)
 
 
-def asymmetry_prior(sp: Space, log_sd: float, along: str = "both"
-                    ) -> Callable[[np.ndarray], np.ndarray]:
+def asymmetry_prior(sp: Space, log_sd: float, along: str = "both") -> Prior:
     """Residuals (M, R) of a Gaussian prior of σ `log_sd` on the log-asymmetry of m and k
     for points (M, D) of `sp` (whose base is symmetric, `symmetrized`): each fold/segment
     coordinate's log-factor minus the mean over its field's coordinates (`along` "both"),
@@ -275,463 +187,289 @@ def down_to_symmetry(g: np.ndarray, step: float = SYMMETRY_STEP_LOG) -> np.ndarr
     return merged([g, np.exp(np.linspace(0.0, np.log(low), count + 1))]) if count else g
 
 
-def crossing(q_in: float, d_in: float, q_out: float, d_out: float, threshold: float) -> float:
-    """Where Δχ² reaches `threshold` between a kept grid value (q_in, Δχ² d_in) and its
-    rejected neighbour (q_out, d_out), on the quadratic Δχ² = a (log q − log q*)² through
-    both that the profile likelihood follows near its optimum."""
-    a_in, a_out = np.sqrt(max(d_in, 0.0)), np.sqrt(max(d_out, threshold))
-    f = (np.sqrt(threshold) - a_in) / max(a_out - a_in, 1e-12)
-    return float(np.exp(np.log(q_in) + np.clip(f, 0.0, 1.0) * (np.log(q_out) - np.log(q_in))))
+@dataclass
+class RegionRun:
+    """What every step of one region shares: the objective (f0-profiled, on the fit's
+    lengths), the space's coordinates, the member budget, the clock and count at the
+    start, the notes for the report, and every member evaluated once the noise is known
+    (`store`: each is an upper bound of both profiles at its own Q)."""
+
+    objective: Objective
+    dims: tuple
+    budget: float
+    m0: int
+    t0: float
+    notes: list[str] = field(default_factory=list)
+    store: list[Members] = field(default_factory=list)
+
+    @property
+    def members(self) -> int:
+        return self.objective.tracker.members - self.m0
+
+    def lm(self, run: ProfileRun, x0: np.ndarray, label: str, iterations: int,
+           on_iteration: Any = None) -> LMResult:
+        """One batched LM over `run`'s problems from x0 (K, D) within the budget left."""
+        return BatchLM(run.residuals, rtol=1e-4, max_failures=2).run(
+            x0, self.budget - self.members, label=label, max_iterations=iterations,
+            on_iteration=on_iteration)
 
 
-def profile_region(target: Waveform, seeds: list[ParameterSet], *, lengths: Lengths = FINE,
-                   tol: Tolerances | None = None, tracker: Tracker | None = None,
-                   dims: tuple = DIMENSIONS, dt_ms: float | None = None,
-                   level: float = LEVEL, noise_cm: float | None = None,
-                   noise_source: str = "", n_lr: int = 7, n_ap: int = 7, n_joint: int = 4,
-                   span: float = SPAN_LOG, max_iterations: int = 8,
-                   budget: float = np.inf, time_weight: float = 1.0,
-                   on_progress: Callable[[Region], None] | None = None,
-                   classifier: Any = None) -> Region:
-    """The region around `seeds[0]` (the best fit; further seeds: other near-optimal sets)
-    for `target` (module docstring). `on_progress` gets the region of the grid points
-    computed so far (complete False) after every LM iteration, for region.parquet."""
-    level = check_level(level)
-    noise_cm = check_noise(noise_cm)
-    tol = tol or Tolerances()
-    tracker = tracker or Tracker(time_weight=time_weight)
-    t0, m0 = time.perf_counter(), tracker.members
+@dataclass(frozen=True)
+class NoiseFit:
+    """The noise the region's χ² is read at (cm, where it came from, whether the best fit's
+    residual gave it), the best fit's aligned window (samples × channels), its residual sum
+    of squares there (cm²) and the AR(1) factor (1 − ρ1) / (1 + ρ1) (`fit_noise`)."""
+
+    cm: float
+    source: str
+    from_data: bool
+    window: int
+    channels: int
+    scale: float  # window / n_fft: `misfit_cm2` counts n_fft samples per channel
+    rss: float
+    white: float
+
+    @property
+    def weight(self) -> float:
+        """w of `profile.ProfileProblem`: χ² per cm² of the misfit."""
+        return self.scale * self.white / self.cm ** 2
+
+    @property
+    def chi_best(self) -> float:
+        """The best fit's χ²."""
+        return self.rss * self.white / self.cm ** 2
+
+
+@dataclass(frozen=True)
+class ProfileGrid:
+    """The profiles' grid points: kind (Q_lr, Q_ap, joint) and targets (NaN: free)."""
+
+    kind: np.ndarray
+    t_lr: np.ndarray
+    t_ap: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.kind.size)
+
+
+def polish_seeds(run: RegionRun, seeds: list[ParameterSet]) -> list[ParameterSet]:
+    """Every seed polished on the misfit alone (the region is only as good as the optimum
+    it is built around); those that vibrate, the best fit first."""
+    spaces = [space(s, run.dims) for s in seeds]
     best = seeds[0]
-    n, body, aero = best.n, best.body, best.aero
-    p_size = best.to_vector().size
-    obj = Objective(target, lengths, tol, tracker, dt_ms, fit_f0=True)
-    notes: list[str] = []
-    # What the residual function needs to know about the problems of the current LM run.
-    cur: dict[str, Any] = {}
-    cache: dict[tuple[int, bytes], tuple[float, float, float, np.ndarray]] = {}
-    # Every member evaluated once χ² has its final scale (χ², Q_lr, Q_ap, values): each is an
-    # upper bound of both profiles at its own Q, so all of them make the envelope.
-    store: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-
-    def residuals(points: np.ndarray, owner: np.ndarray, label: str
-                  ) -> tuple[np.ndarray, np.ndarray]:
-        ens = _ensemble(cur["spaces"], points, owner)
-        ev = obj(ens, f"region: {label}", residuals=True)
-        r = ev.misfit_residual * np.sqrt(cur["w"])
-        bad = ~np.isfinite(r).all(axis=1)
-        r[bad] = np.sqrt(NON_VIBRATING / r.shape[1])
-        ql, qa = q_of(ev.values, n, body, aero)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            pen_lr = np.nan_to_num((np.log(ql) - np.log(cur["t_lr"][owner])) / CONSTRAINT_LOG)
-            pen_ap = np.nan_to_num((np.log(qa) - np.log(cur["t_ap"][owner])) / CONSTRAINT_LOG)
-        chi = np.where(bad, np.inf, np.sum(r ** 2, axis=1))
-        if cur.get("record"):
-            store.append((chi.copy(), ql, qa, ev.values.copy()))
-        for m in range(points.shape[0]):
-            cache[(int(owner[m]), points[m].tobytes())] = (float(chi[m]), float(ql[m]),
-                                                           float(qa[m]), ev.values[m])
-        full = [r, pen_lr[:, None], pen_ap[:, None]]
-        if cur.get("prior") is not None:  # one prior per problem
-            pri = np.zeros((points.shape[0], cur["prior"][0](points[:1]).shape[1]))
-            for k, fn in enumerate(cur["prior"]):
-                sel = owner == k
-                if sel.any():
-                    pri[sel] = fn(points[sel])
-            full.append(pri)
-        full = np.concatenate(full, axis=1)
-        return full, np.sum(full ** 2, axis=1)
-
-    def lookup(x: np.ndarray):
-        got = [cache.get((g, x[g].tobytes())) for g in range(x.shape[0])]
-        chi = np.array([v[0] if v else np.inf for v in got])
-        ql = np.array([v[1] if v else np.nan for v in got])
-        qa = np.array([v[2] if v else np.nan for v in got])
-        vals = np.array([v[3] if v else np.full(p_size, np.nan) for v in got])
-        return chi, ql, qa, vals
-
-    def envelope(found):
-        """Each grid point's profile value: the smallest χ² of every member evaluated so
-        far (any grid point's, Jacobian or trial) that meets its constraint within
-        REACHED_LOG; an LM run that stalls in a side basin does not set the profile."""
-        chi, ql, qa, vals = (np.array(a, copy=True) for a in found)
-        if not cache:
-            return chi, ql, qa, vals
-        all_c = np.array([v[0] for v in cache.values()])
-        all_l = np.log(np.array([v[1] for v in cache.values()]))
-        all_a = np.log(np.array([v[2] for v in cache.values()]))
-        keys = list(cache)
-        for g in range(chi.size):
-            ok = np.isfinite(all_c)
-            if np.isfinite(cur["t_lr"][g]):
-                ok &= np.abs(all_l - np.log(cur["t_lr"][g])) <= REACHED_LOG
-            if np.isfinite(cur["t_ap"][g]):
-                ok &= np.abs(all_a - np.log(cur["t_ap"][g])) <= REACHED_LOG
-            if ok.any():
-                i = int(np.flatnonzero(ok)[np.argmin(all_c[ok])])
-                if all_c[i] < chi[g] or not np.isfinite(chi[g]):
-                    v = cache[keys[i]]
-                    chi[g], ql[g], qa[g], vals[g] = v[0], v[1], v[2], v[3]
-        return chi, ql, qa, vals
-
-    lm = BatchLM(residuals, rtol=1e-4, max_failures=2)
-    # 1. The optimum the region is built around: every seed polished on the misfit alone.
-    spaces = [space(s, dims) for s in seeds]
-    d = spaces[0].dim
-    k_s = len(seeds)
-    cur.update(spaces=spaces, w=1.0, t_lr=np.full(k_s, np.nan), t_ap=np.full(k_s, np.nan))
-    pol = lm.run(np.full((k_s, d), 0.5), budget - (tracker.members - m0),
-                 label="polish", max_iterations=POLISH_ITERATIONS)
-    chi_s, _, _, vals_s = lookup(pol.x)
-    ok_s = np.isfinite(chi_s)
-    if not ok_s[0]:
+    lm_run = ProfileRun(ProfileProblem(run.objective), Batch.free(spaces))
+    pol = run.lm(lm_run, np.full((len(seeds), spaces[0].dim), 0.5), "polish",
+                 POLISH_ITERATIONS)
+    got = lm_run.lookup(pol.x)
+    ok = np.isfinite(got.chi)
+    if not ok[0]:
         raise SpecError("region: the best fit does not vibrate; no region to compute")
-    seeds = [ParameterSet.from_vector(vals_s[i], n, body, aero, name=f"seed {i}")
-             for i in range(k_s) if ok_s[i]]
-    notes.append(f"seeds polished on the misfit ({pol.iterations} iterations, {pol.reason})")
-    spaces = [space(s, dims) for s in seeds]
-    ev0 = obj(spaces[0].ensemble(np.full((1, d), 0.5)), "region: best fit", residuals=True)
-    n_t = obj.lengths.n_fft
-    c = obj.exp.shape[1]
+    run.notes.append(f"seeds polished on the misfit ({pol.iterations} iterations, "
+                     f"{pol.reason})")
+    return [ParameterSet.from_vector(got.values[i], best.n, best.body, best.aero,
+                                     name=f"seed {i}") for i in range(len(seeds)) if ok[i]]
+
+
+def fit_noise(run: RegionRun, best: ParameterSet, noise: Noise) -> NoiseFit:
+    """The noise of χ²: `noise` when given, else the best fit's residual corrected for its
+    D + 1 fitted degrees of freedom, σ² = RSS / (L C − D − 1). Residuals that are not white
+    (a model that is not the system: the twins are made at dt 0.005 ms and tuned at 0.01;
+    real folds are not the model) carry fewer independent samples than they hold: χ²
+    counts them as AR(1) noise of the residual's lag-1 autocorrelation ρ1, i.e.
+    × (1 − ρ1) / (1 + ρ1) (1 for white noise)."""
+    obj = run.objective
+    sp = space(best, run.dims)
+    d = sp.dim
+    ev0 = obj(sp.ensemble(np.full((1, d), 0.5)), "region: best fit", residuals=True)
+    n_t, c = obj.lengths.n_fft, obj.exp.shape[1]
     win = int(ev0.misfit_window[0])
-    scale = win / n_t  # misfit_cm2 counts n_t samples per channel; the data hold `win`
+    scale = win / n_t
     rss0 = float(ev0.misfit_cm2[0]) * scale
-    from_data = noise_cm is None
-    if from_data:
-        noise_cm = float(np.sqrt(rss0 / max(win * c - d - 1, 1)))
-        noise_source = (f"residual of the best fit, corrected for {d + 1} fitted degrees "
-                        f"of freedom ({win} x {c} samples)")
-    elif not noise_source:
-        noise_source = "given"
-    # 2. Residuals that are not white (a model that is not the system: the twins are made
-    # at dt 0.005 ms and tuned at 0.01; real folds are not the model) carry fewer
-    # independent samples than they hold: χ² counts them as AR(1) noise of the residual's
-    # lag-1 autocorrelation ρ1, i.e. × (1 − ρ1) / (1 + ρ1) (1 for white noise).
+    if noise.cm is None:
+        sigma = float(np.sqrt(rss0 / max(win * c - d - 1, 1)))
+        source = (f"residual of the best fit, corrected for {d + 1} fitted degrees of "
+                  f"freedom ({win} x {c} samples)")
+    else:
+        sigma, source = noise.cm, noise.source
     res0 = ev0.misfit_residual[0].reshape(n_t, c)[:win]
     res0 = res0 - res0.mean(axis=0)
     rho1 = float(np.clip(np.sum(res0[1:] * res0[:-1]) / max(np.sum(res0 ** 2), 1e-300),
                          0.0, 0.99))
     white = (1.0 - rho1) / (1.0 + rho1)
-    notes.append(f"best-fit residual lag-1 autocorrelation {rho1:.3f}: chi2 x {white:.3f} "
-                 f"({win * c * white:.0f} effective samples of {win * c})")
-    w = scale * white / noise_cm ** 2
-    cur["record"] = True
+    run.notes.append(f"best-fit residual lag-1 autocorrelation {rho1:.3f}: chi2 x "
+                     f"{white:.3f} ({win * c * white:.0f} effective samples of {win * c})")
+    return NoiseFit(sigma, source, noise.cm is None, win, c, scale, rss0, white)
 
-    # 2b. The least asymmetric fits (a path from the best fit towards symmetry): LM on χ²
-    # plus a Gaussian prior on the asymmetry of m and k (`asymmetry_prior`) of decreasing
-    # σ (PRIOR_PATH), each stage from the last one's optimum, from four starts: the best fit
-    # and the best fit made symmetric (`symmetrized`) under a prior on all of it, and the
-    # best fit under a prior on its anterior/posterior asymmetry only and on its left/right
-    # asymmetry only (the profile of one factor needs seeds where the other stays where the
-    # data put it: a paralysis near Q_ap 1 but far from Q_lr 1). Every stage's optimum is a further
-    # seed; the least asymmetric one within PATH_DELTA of the best fit is the second centre
-    # of the grids, so that the region is searched between where the search drifted and
-    # symmetry, not only around the former: a direction the edges do not constrain costs
-    # nothing on the way back.
-    q_best = np.array([v[0] for v in q_of(seeds[0].to_vector()[None], n, body, aero)])
-    second = None
-    sym_space = space(symmetrized(seeds[0]), dims)
-    along = ("both", "both", "ap", "lr")
-    x0 = point_of(sym_space, seeds[0])
-    x = np.vstack([x0, np.full(d, 0.5), x0, x0])
-    path: list[tuple[float, float, float, np.ndarray]] = []
+
+def path_to_symmetry(run: RegionRun, best: ParameterSet, nf: NoiseFit
+                     ) -> tuple[list[ParameterSet], tuple[float, float] | None]:
+    """The least asymmetric fits: LM on χ² plus a Gaussian prior on the asymmetry of m and
+    k (`asymmetry_prior`) of decreasing σ (PRIOR_PATH), each stage from the last one's
+    optimum, from the starts of PATH_ALONG (the profile of one factor needs seeds where the
+    other stays where the data put it: a paralysis near Q_ap 1 but far from Q_lr 1).
+    Returns every stage's optimum as a seed, and the (Q_lr, Q_ap) of the least asymmetric
+    one within PATH_DELTA of the best fit (None without one): the second centre of the
+    grids, so that the region is searched between where the search drifted and symmetry
+    (a direction the edges do not constrain costs nothing on the way back)."""
+    sym_space = space(symmetrized(best), run.dims)
+    x0 = point_of(sym_space, best)
+    x = np.vstack([x0, np.full(sym_space.dim, 0.5), x0, x0])
+    problem = ProfileProblem(run.objective, nf.weight)
+    path: list[Members] = []
     for sd in PRIOR_PATH:
-        cache.clear()
-        cur.update(spaces=[sym_space] * len(along), w=w, t_lr=np.full(len(along), np.nan),
-                   t_ap=np.full(len(along), np.nan),
-                   prior=[asymmetry_prior(sym_space, sd, a) for a in along])
-        res = lm.run(x, budget - (tracker.members - m0), label=f"least asymmetric "
-                     f"(prior log sd {sd:g})", max_iterations=PATH_ITERATIONS)
-        cur["prior"] = None
+        batch = Batch.free([sym_space] * len(PATH_ALONG),
+                           [asymmetry_prior(sym_space, sd, a) for a in PATH_ALONG])
+        lm_run = ProfileRun(problem, batch, run.store)
+        res = run.lm(lm_run, x, f"least asymmetric (prior log sd {sd:g})", PATH_ITERATIONS)
         x = res.x
-        chi_y, ql_y, qa_y, vals_y = lookup(x)
-        path += [(chi_y[i], ql_y[i], qa_y[i], vals_y[i]) for i in range(len(along))
-                 if np.isfinite(chi_y[i])]
+        got = lm_run.lookup(x)
+        path.append(got.take(np.flatnonzero(np.isfinite(got.chi))))
         if res.reason == "member budget reached":
             break
-    chi_ref = rss0 * white / noise_cm ** 2
-    for k, p_y in enumerate(path):
-        seeds.append(ParameterSet.from_vector(p_y[3], n, body, aero,
-                                              name=f"least asymmetric {k}"))
-        spaces.append(space(seeds[-1], dims))
-    ok = [p for p in path if p[0] - chi_ref <= PATH_DELTA]
-    if ok:
-        second = min(ok, key=lambda p: np.log(p[1]) ** 2 + np.log(p[2]) ** 2)
-        notes.append(f"least asymmetric fit within delta chi2 {PATH_DELTA:g} of the best "
-                     f"fit (prior path log sd {', '.join(f'{v:g}' for v in PRIOR_PATH)}):"
-                     f" Q_lr {second[1]:.3f}, Q_ap {second[2]:.3f}, delta chi2 "
-                     f"{second[0] - chi_ref:+.1f}")
-    else:
-        notes.append(f"least asymmetric fits: none within delta chi2 {PATH_DELTA:g} of "
-                     "the best fit")
+    found = Members.concat(path)
+    seeds = [ParameterSet.from_vector(found.values[k], best.n, best.body, best.aero,
+                                      name=f"least asymmetric {k}") for k in range(len(found))]
+    ok = np.flatnonzero(found.chi - nf.chi_best <= PATH_DELTA)
+    if not ok.size:
+        run.notes.append(f"least asymmetric fits: none within delta chi2 {PATH_DELTA:g} of "
+                         "the best fit")
+        return seeds, None
+    k = int(ok[np.argmin(np.log(found.q_lr[ok]) ** 2 + np.log(found.q_ap[ok]) ** 2)])
+    run.notes.append(f"least asymmetric fit within delta chi2 {PATH_DELTA:g} of the best "
+                     f"fit (prior path log sd {', '.join(f'{v:g}' for v in PRIOR_PATH)}): "
+                     f"Q_lr {found.q_lr[k]:.3f}, Q_ap {found.q_ap[k]:.3f}, delta chi2 "
+                     f"{found.chi[k] - nf.chi_best:+.1f}")
+    return seeds, (float(found.q_lr[k]), float(found.q_ap[k]))
 
-    q_seed = np.array([q_of(s.to_vector()[None], n, body, aero) for s in seeds])[:, :, 0]
-    g_lr, g_ap = grid(q_best[0], n_lr, span), grid(q_best[1], n_ap, span)
-    if second is not None and np.hypot(np.log(second[1] / q_best[0]),
-                                       np.log(second[2] / q_best[1])) >= SEPARATE_LOG:
-        g_lr = merged([g_lr, grid(second[1], n_lr, span)])
-        g_ap = merged([g_ap, grid(second[2], n_ap, span)])
+
+def profile_grid(q_best: tuple[float, float], second: tuple[float, float] | None,
+                 spec: RegionSpec) -> ProfileGrid:
+    """The 1-D grids around the best fit's Q (and the second centre's, when it lies
+    SEPARATE_LOG away or more), continued down to symmetry, and the joint grid."""
+    g_lr, g_ap = grid(q_best[0], spec.n_lr), grid(q_best[1], spec.n_ap)
+    if second is not None and np.hypot(np.log(second[0] / q_best[0]),
+                                       np.log(second[1] / q_best[1])) >= SEPARATE_LOG:
+        g_lr = merged([g_lr, grid(second[0], spec.n_lr)])
+        g_ap = merged([g_ap, grid(second[1], spec.n_ap)])
     g_lr, g_ap = down_to_symmetry(g_lr), down_to_symmetry(g_ap)
-    joint = [(a, b) for a in grid(q_best[0], n_joint, span)
-             for b in grid(q_best[1], n_joint, span)]
+    joint = [(a, b) for a in grid(q_best[0], spec.n_joint)
+             for b in grid(q_best[1], spec.n_joint)]
     problems = ([("Q_lr", t, np.nan) for t in g_lr] + [("Q_ap", np.nan, t) for t in g_ap]
                 + [("joint", a, b) for a, b in joint])
-    kind = np.array([p[0] for p in problems])
-    t_lr = np.array([p[1] for p in problems], dtype=float)
-    t_ap = np.array([p[2] for p in problems], dtype=float)
-    # Each grid point starts from the PROFILE_STARTS seeds nearest its target (log distance
-    # on the plane): one LM run per start, all in the same launches.
-    with np.errstate(invalid="ignore"):
-        dist = (np.nan_to_num(np.log(t_lr[:, None] / q_seed[None, :, 0])) ** 2
-                + np.nan_to_num(np.log(t_ap[:, None] / q_seed[None, :, 1])) ** 2)
-    starts = np.argsort(dist, axis=1, kind="stable")[:, :min(PROFILE_STARTS, len(seeds))]
-    prob = np.repeat(np.arange(len(problems)), starts.shape[1])
-    cache.clear()
-    cur.update(spaces=[spaces[s] for s in starts.ravel()], w=w, t_lr=t_lr[prob],
-               t_ap=t_ap[prob])
-    chi_best = rss0 * white / noise_cm ** 2
+    return ProfileGrid(np.array([p[0] for p in problems]),
+                       np.array([p[1] for p in problems], dtype=float),
+                       np.array([p[2] for p in problems], dtype=float))
 
-    def summary(x: np.ndarray, complete: bool, iterations: int) -> Region:
+
+def grid_starts(g: ProfileGrid, seeds: list[ParameterSet]) -> np.ndarray:
+    """Per grid point, the indices of the PROFILE_STARTS seeds nearest its target (log
+    distance on the plane), (G, S)."""
+    b = seeds[0]
+    q_seed = np.array([q_of(s.to_vector()[None], b.n, b.body, b.aero) for s in seeds])[:, :, 0]
+    with np.errstate(invalid="ignore"):
+        dist = (np.nan_to_num(np.log(g.t_lr[:, None] / q_seed[None, :, 0])) ** 2
+                + np.nan_to_num(np.log(g.t_ap[:, None] / q_seed[None, :, 1])) ** 2)
+    return np.argsort(dist, axis=1, kind="stable")[:, :min(PROFILE_STARTS, len(seeds))]
+
+
+@dataclass
+class Profiles:
+    """The profiles' LM run: every grid point from each of its starts (the starts of one
+    grid point side by side, `owner` their grid point), and what a region is read with."""
+
+    run: RegionRun
+    lm_run: ProfileRun
+    grid: ProfileGrid
+    owner: np.ndarray
+    noise: NoiseFit
+    spec: RegionSpec
+    model: tuple[int, str, str]
+
+    def region(self, x: np.ndarray, complete: bool, iterations: int) -> Region:
+        """The region of the starts' points x (K, D) so far (module docstring)."""
+        own = self.lm_run.lookup(x)
+        runs = self.lm_run.envelope(own)
+        t_lr, t_ap = self.lm_run.batch.t_lr, self.lm_run.batch.t_ap
+        short, pairs = shortfall(own.chi, met_constraint(own.chi, own.q_lr, own.q_ap, t_lr,
+                                                         t_ap), self.owner)
         # A grid point's value: the lowest of its starts' (each already its envelope).
-        own = lookup(x)
-        runs = envelope(own)
-        short, pairs = shortfall(own[0], met_constraint(*own[:3], cur["t_lr"], cur["t_ap"]),
-                                 prob)
-        # `prob` holds each grid point's starts side by side.
-        per = np.where(np.isfinite(runs[0]), runs[0], np.inf).reshape(len(problems), -1)
-        pick = np.arange(len(problems)) * per.shape[1] + np.argmin(per, axis=1)
-        chi, ql, qa, vals = (a[pick] for a in runs)
-        m_chi, m_ql, m_qa, m_vals = (np.concatenate(a) for a in zip(*store, strict=True))
+        per = np.where(np.isfinite(runs.chi), runs.chi, np.inf).reshape(len(self.grid), -1)
+        grid_pts = runs.take(np.arange(len(self.grid)) * per.shape[1] + np.argmin(per, axis=1))
+        members = Members.concat(self.run.store)
         # The best member found anywhere belongs to both profiles (Δχ² = 0 there), also
         # when it lies between grid values.
-        b = int(np.argmin(m_chi))
-        bc, bl, ba, bv = m_chi[b], m_ql[b], m_qa[b], m_vals[b]
-        n_m = m_chi.size
-        chi = np.concatenate([chi, [bc], m_chi])
-        ql, qa = np.concatenate([ql, [bl], m_ql]), np.concatenate([qa, [ba], m_qa])
-        vals = np.vstack([vals, bv[None], m_vals])
-        kinds = np.concatenate([kind, ["optimum"], np.full(n_m, "member")])
-        sigma, source, ref = noise_cm, noise_source, chi_best
-        if from_data and bc < chi_best:
+        b = int(np.argmin(members.chi))
+        best = members.take(np.array([b]))
+        pts = Members.concat([grid_pts, best, members])
+        nf = self.noise
+        ctx = RegionContext(self.spec.level, nf.cm, nf.source, nf.chi_best, self.model,
+                            complete, self.run.members, time.perf_counter() - self.run.t0,
+                            iterations, tuple(self.run.notes), short, pairs)
+        chi, bc = pts.chi, float(best.chi[0])
+        if nf.from_data and bc < nf.chi_best:
             # The profiles found a better fit than the polished seed: the noise estimate
             # comes from that fit's residual instead (χ² rescaled to it).
-            chi = chi * chi_best / bc
-            sigma *= np.sqrt(bc / chi_best)
-            source = noise_source.replace("of the best fit", "of the best member the "
-                                          "profiles found")
-            ref = chi_best * chi_best / bc
-            short *= chi_best / bc
-        reg = _summarize(kinds, np.concatenate([t_lr, [bl], np.full(n_m, np.nan)]),
-                         np.concatenate([t_ap, [ba], np.full(n_m, np.nan)]), ql, qa, chi,
-                         vals, ref, level,
-                         sigma, source, complete, tracker.members - m0,
-                         time.perf_counter() - t0, iterations, notes, classifier,
-                         (n, body, aero), short, pairs)
-        if not from_data:
-            dof = win * c * white - d - 1
-            reg.goodness_of_fit = {"chi2_min": float(bc), "dof": float(dof),
+            chi = chi * nf.chi_best / bc
+            ctx = replace(ctx, noise_cm=nf.cm * np.sqrt(bc / nf.chi_best),
+                          noise_source=nf.source.replace(
+                              "of the best fit", "of the best member the profiles found"),
+                          chi_best=nf.chi_best * nf.chi_best / bc,
+                          shortfall=short * (nf.chi_best / bc))
+        nan = np.full(len(members), np.nan)
+        reg = summarize(ProfilePoints(
+            np.concatenate([self.grid.kind, ["optimum"], np.full(len(members), "member")]),
+            np.concatenate([self.grid.t_lr, best.q_lr, nan]),
+            np.concatenate([self.grid.t_ap, best.q_ap, nan]),
+            pts.q_lr, pts.q_ap, chi, pts.values), ctx)
+        if not nf.from_data:
+            dof = nf.window * nf.channels * nf.white - self.lm_run.batch.spaces[0].dim - 1
+            reg.goodness_of_fit = {"chi2_min": bc, "dof": float(dof),
                                    "p_value": float(chi2.sf(bc, dof))}
         return reg
 
+
+def run_profiles(run: RegionRun, seeds: list[ParameterSet], g: ProfileGrid, nf: NoiseFit,
+                 spec: RegionSpec) -> Region:
+    """Every grid point from its nearest seeds (`grid_starts`), all in the same launches
+    (one batched LM); `spec.on_progress` gets the region so far after every iteration."""
+    starts = grid_starts(g, seeds)
+    owner = np.repeat(np.arange(len(g)), starts.shape[1])
+    spaces = [space(s, run.dims) for s in seeds]
+    batch = Batch([spaces[s] for s in starts.ravel()], g.t_lr[owner], g.t_ap[owner])
+    b = seeds[0]
+    prof = Profiles(run, ProfileRun(ProfileProblem(run.objective, nf.weight), batch,
+                                    run.store), g, owner, nf, spec, (b.n, b.body, b.aero))
+
     def progress(x: np.ndarray, it: int) -> None:
-        if on_progress is not None:
-            on_progress(summary(x, False, it))
+        if spec.on_progress is not None:
+            spec.on_progress(prof.region(x, False, it))
 
-    # 3. The profiles: every grid point's LM step in the same launch.
-    res = lm.run(np.full((prob.size, d), 0.5), budget - (tracker.members - m0),
-                 label="profiles", max_iterations=max_iterations, on_iteration=progress)
-    notes.append(f"Levenberg-Marquardt over {len(problems)} grid points from "
-                 f"{starts.shape[1]} seeds each: {res.reason} after {res.iterations} "
-                 "iterations")
-    return summary(res.x, res.reason != "member budget reached", res.iterations)
-
-
-def _ensemble(spaces: list[Space], points: np.ndarray, owner: np.ndarray) -> Ensemble:
-    """Members for points (M, D), point i in the space of problem owner[i]."""
-    vals = np.empty((points.shape[0], spaces[0].base.to_vector().size))
-    for s in np.unique([id(sp) for sp in spaces]):
-        rows = np.flatnonzero(np.array([id(spaces[o]) == s for o in owner]))
-        if rows.size:
-            vals[rows] = spaces[int(owner[rows[0]])].ensemble(points[rows]).values
-    b = spaces[0].base
-    return Ensemble(vals, b.n, b.body, b.aero, validate=False)
+    res = run.lm(prof.lm_run, np.full((owner.size, spaces[0].dim), 0.5), "profiles",
+                 spec.max_iterations, progress)
+    run.notes.append(f"Levenberg-Marquardt over {len(g)} grid points from "
+                     f"{starts.shape[1]} seeds each: {res.reason} after {res.iterations} "
+                     "iterations")
+    return prof.region(res.x, res.reason != "member budget reached", res.iterations)
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """Contiguous runs [i, j] of True in a 1-D mask."""
-    out, start = [], None
-    for i, v in enumerate(mask):
-        if v and start is None:
-            start = i
-        if not v and start is not None:
-            out.append((start, i - 1))
-            start = None
-    if start is not None:
-        out.append((start, len(mask) - 1))
-    return out
-
-
-def lower_envelope(q: np.ndarray, delta: np.ndarray, width: float = BIN_LOG) -> np.ndarray:
-    """Indices of the points that make the lower envelope of Δχ² over log q, in order of
-    q: per bin of `width` in log q, the point of smallest Δχ²."""
-    b = np.floor(np.log(q) / width).astype(np.int64)
-    order = np.lexsort((delta, b))
-    first = np.ones(order.size, dtype=bool)
-    first[1:] = b[order][1:] != b[order][:-1]
-    return order[first]
-
-
-def met_constraint(chi: np.ndarray, ql: np.ndarray, qa: np.ndarray, t_lr: np.ndarray,
-                   t_ap: np.ndarray) -> np.ndarray:
-    """Points with a finite χ² whose (Q_lr, Q_ap) lie within REACHED_LOG of their targets
-    (a NaN target: no constraint on that axis)."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        miss = np.maximum(np.nan_to_num(np.abs(np.log(ql / t_lr)), nan=0.0),
-                          np.nan_to_num(np.abs(np.log(qa / t_ap)), nan=0.0))
-    return np.isfinite(chi) & (miss <= REACHED_LOG)
-
-
-def shortfall(chi_runs: np.ndarray, reached: np.ndarray, problem: np.ndarray
-              ) -> tuple[float, int]:
-    """How far above the constrained optimum a grid point's profile value may lie (χ²
-    units), from its independent starts (`PROFILE_STARTS`), and the number of grid points
-    with two or more starts that reached the same constraint (0.0, 0 without any). Model:
-    each start stops an exponential shortfall of mean μ above the optimum. The range of k
-    such runs has mean μ H_(k−1) (H the harmonic numbers), so each grid point gives
-    μ ≈ range / H_(k−1); the lowest of k runs is exponential of mean μ / k, whose
-    `SHORTFALL_QUANTILE` quantile is μ ln(1 / (1 − quantile)) / k (k = 2: 1.5 times the
-    mean spread of the two runs; k = 3: 0.67 times the mean range of the three)."""
-    mu, ks = [], []
-    for g in np.unique(problem):
-        sel = (problem == g) & reached
-        if (k := int(sel.sum())) >= 2:
-            mu.append(float(np.ptp(chi_runs[sel])) / float(np.sum(1.0 / np.arange(1, k))))
-            ks.append(k)
-    if not mu:
-        return 0.0, 0
-    return (float(np.mean(mu)) * float(-np.log1p(-SHORTFALL_QUANTILE)) / float(np.mean(ks)),
-            len(mu))
-
-
-def _summarize(kind, t_lr, t_ap, ql, qa, chi, values, chi_best, level, noise_cm,
-               noise_source, complete, members, wall_s, iterations, notes, classifier,
-               model, short: float = 0.0, pairs: int = 0) -> Region:
-    """The region of the points' (Q_lr, Q_ap, χ²) (module docstring): grid points (kind
-    Q_lr, Q_ap, joint), the optimum and further members (kind member, no target). Each
-    1-D profile is the lower envelope of every point over its Q (`lower_envelope`); the
-    table keeps the grid points, the optimum and the members on an envelope (kind
-    envelope)."""
-    from ..classify import CANONICAL_CLASSES, default_classifier
-
-    th1 = float(chi2.ppf(level, 1))
-    th2 = float(chi2.ppf(level, 2))
-    reached = met_constraint(chi, ql, qa, t_lr, t_ap)
-    valid = np.isfinite(chi)  # read at the member's own Q (module docstring)
-    chi_min = float(min(np.min(chi[valid], initial=np.inf), chi_best))
-    delta = chi - chi_min
-    # Profile values are upper bounds, `short` above the constrained optimum at most (95 %):
-    # a point is judged by what its profile may be.
-    judged = np.maximum(delta - short, 0.0)
-    thr = np.where(kind == "joint", th2, th1)  # the optimum (Δχ² 0) is inside either way
-    inside = valid & (judged <= thr)
-    pieces: list[dict] = []
-    hull: dict[str, list[float]] = {}
-    on_envelope = np.zeros(kind.size, dtype=bool)
-    for axis, q in (("Q_lr", ql), ("Q_ap", qa)):
-        cand = np.flatnonzero(valid)
-        idx = cand[lower_envelope(q[cand], delta[cand])]
-        on_envelope[idx] = True
-        ax_pieces = []
-        for i, j in _runs(judged[idx] <= th1):
-            sel = idx[i:j + 1]
-            lo, hi = float(q[sel].min()), float(q[sel].max())
-            # The ends lie between the last kept value and its rejected neighbour.
-            if i > 0:
-                lo = crossing(q[idx[i]], delta[idx[i]], q[idx[i - 1]], delta[idx[i - 1]],
-                              th1 + short)
-            if j < idx.size - 1:
-                hi = crossing(q[idx[j]], delta[idx[j]], q[idx[j + 1]], delta[idx[j + 1]],
-                              th1 + short)
-            ax_pieces.append({"axis": axis, "interval": [lo, hi],
-                              # Q below 1 does not exist: a piece from symmetry is closed.
-                              "open": bool((i == 0 and q[idx[0]] > np.exp(BIN_LOG))
-                                           or j == idx.size - 1),
-                              "points": int(sel.size),
-                              "delta_chi2_min": float(delta[sel].min())})
-        pieces += ax_pieces
-        hull[axis] = ([min(p["interval"][0] for p in ax_pieces),
-                       max(p["interval"][1] for p in ax_pieces)] if ax_pieces else [])
-    joint = np.flatnonzero(kind == "joint")
-    if joint.size:
-        lrs, aps = np.unique(t_lr[joint]), np.unique(t_ap[joint])
-        mask = np.zeros((lrs.size, aps.size), bool)
-        where = {}
-        for g in joint:
-            a, b = np.searchsorted(lrs, t_lr[g]), np.searchsorted(aps, t_ap[g])
-            mask[a, b] = inside[g]
-            where[(a, b)] = g
-        for comp in _components(mask):
-            sel = np.array([where[ab] for ab in comp])
-            pieces.append({"axis": "joint", "Q_lr": [float(ql[sel].min()), float(ql[sel].max())],
-                           "Q_ap": [float(qa[sel].min()), float(qa[sel].max())],
-                           "open": bool(any(a in (0, lrs.size - 1) or b in (0, aps.size - 1)
-                                            for a, b in comp)),
-                           "points": int(sel.size), "delta_chi2_min": float(delta[sel].min())})
-    # The table: grid points, the optimum and the envelopes' members (not every member).
-    keep = (kind != "member") | on_envelope
-    kind = np.where(kind == "member", "envelope", kind)
-    kind, t_lr, t_ap, ql, qa, chi, values, delta, judged, reached, inside = (
-        a[keep] for a in (kind, t_lr, t_ap, ql, qa, chi, values, delta, judged, reached,
-                          inside))
-    valid = np.isfinite(chi)
-    weight = np.where(valid, np.exp(-0.5 * judged), 0.0)
-    clf = classifier if classifier is not None else default_classifier()
-    probs = {k: float("nan") for k in CANONICAL_CLASSES}
-    ok = valid & (weight > 0)
-    if ok.any():
-        p = clf.predict_proba(ql[ok], qa[ok])
-        avg = (weight[ok, None] * p).sum(axis=0) / weight[ok].sum()
-        probs = {str(k): float(v) for k, v in zip(clf.classes, avg, strict=True)}
-    par_ok = valid & (judged <= th1)
-    par_q: dict[str, float] = {}
-    par = None
-    if par_ok.any():
-        cand = np.flatnonzero(par_ok)
-        g = int(cand[np.argmin(np.log(ql[cand]) ** 2 + np.log(qa[cand]) ** 2)])
-        par = ParameterSet.from_vector(values[g], *model, name="parsimonious")
-        par_q = {"Q_lr": float(ql[g]), "Q_ap": float(qa[g]), "delta_chi2": float(delta[g]),
-                 "delta_chi2_judged": float(judged[g]), "grid_point": g,
-                 "rule": "least asymmetric set with delta chi2 (less the optimizer's "
-                         "shortfall) within the 1-D threshold"}
-    points = {"profile": kind, "target_Q_lr": t_lr, "target_Q_ap": t_ap, "Q_lr": ql,
-              "Q_ap": qa, "chi2": chi, "delta_chi2": delta, "delta_chi2_judged": judged,
-              "weight": weight,
-              "reached": reached, "inside": inside,
-              "complete": np.full(kind.size, complete)}
-    return Region(level, float(noise_cm), noise_source, th1, th2, chi_min, points, pieces,
-                  hull.get("Q_lr", []), hull.get("Q_ap", []), probs, par, par_q, complete,
-                  int(members), float(wall_s), int(iterations), notes=list(notes),
-                  shortfall_chi2=float(short), shortfall_pairs=int(pairs))
-
-
-def _components(mask: np.ndarray) -> list[list[tuple[int, int]]]:
-    """4-connected components of True cells of a 2-D mask."""
-    seen = np.zeros_like(mask)
-    out = []
-    for a, b in zip(*np.nonzero(mask), strict=True):
-        if seen[a, b]:
-            continue
-        stack, comp = [(a, b)], []
-        seen[a, b] = True
-        while stack:
-            i, j = stack.pop()
-            comp.append((int(i), int(j)))
-            for u, v in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
-                if 0 <= u < mask.shape[0] and 0 <= v < mask.shape[1] and mask[u, v] \
-                        and not seen[u, v]:
-                    seen[u, v] = True
-                    stack.append((u, v))
-        out.append(comp)
-    return out
+def profile_region(target: Waveform, seeds: list[ParameterSet],
+                   spec: RegionSpec | None = None, fit: FitSpec | None = None,
+                   noise: Noise | None = None) -> Region:
+    """The region around `seeds[0]` (the best fit; further seeds: other near-optimal sets)
+    for `target` (module docstring), members compared as `fit` says (default `FitSpec()`),
+    at `noise` (not given: from the best fit's residual). `spec.on_progress` gets the
+    region of the grid points computed so far (complete False) after every LM iteration."""
+    spec, fit, noise = spec or RegionSpec(), fit or FitSpec(), noise or Noise()
+    tracker = Tracker(time_weight=fit.time_weight)
+    obj = Objective(target, fit.lengths, fit.tol, tracker, fit.dt_ms, fit_f0=True)
+    run = RegionRun(obj, fit.dims, spec.budget, tracker.members, time.perf_counter())
+    seeds = polish_seeds(run, seeds)
+    nf = fit_noise(run, seeds[0], noise)
+    best = seeds[0]
+    ql, qa = q_of(best.to_vector()[None], best.n, best.body, best.aero)
+    path, second = path_to_symmetry(run, best, nf)
+    return run_profiles(run, seeds + path, profile_grid((ql[0], qa[0]), second, spec), nf,
+                        spec)
 
 
 def read_tuned(folder: str | Path, option: str = "--tuned") -> dict[str, Any]:

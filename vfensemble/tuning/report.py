@@ -11,8 +11,8 @@ window; shortened for a shorter waveform), under the keys `f_err_hz`, `h_err_max
 `A_err_max_cm`; `reached_tolerances` is read from those same numbers. The uncertainty comes
 from the near-optimal members (J within 5 % of the best plus the objective's noise floor,
 the J that one pixel of measurement noise alone gives) the final stage evaluated: the
-spread (min, max, std) of every parameter's factor on nominal and of (Q_lr, Q_ap) of
-MODEL.md section 5.
+spread (min, max, std) of every parameter's factor on nominal and of (Q_lr, Q_ap)
+(docs/model.md, eqs. 5.11-5.14).
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ from ..asymmetry import factors_from_arrays, fold_sides
 from ..ensemble import Ensemble
 from ..params import ParameterSet, factors_on_nominal, layout
 from ..waveform import Waveform
-from .objective import FINE, Lengths, Objective, Tolerances, Tracker, pixel_cm_of
+from .objective import Objective, Tracker, pixel_cm_of
+from .spec import Noise, TuneSpec
 from .stage import StageResult
 
 NEAR_FRACTION = 0.05
@@ -96,14 +97,16 @@ def q_factors(ps: ParameterSet) -> dict[str, float]:
 
 
 def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], tracker: Tracker,
-           tol: Tolerances, dt_ms: float | None, method: str,
-           lengths: Lengths = FINE) -> TuneResult:
-    """The final evaluation on fine lengths (or `lengths`), the thesis' numbers,
-    uncertainty and Q."""
-    obj = Objective(target, lengths, tol, Tracker(time_weight=tracker.time_weight), dt_ms)
+           spec: TuneSpec) -> TuneResult:
+    """The final evaluation on the fit's lengths (`spec.fit`), the thesis' numbers,
+    uncertainty and Q. The uncertainty's noise floor is that of `spec.noise` when given,
+    else of one pixel of the waveform's stated scale (`noise_of_floor`)."""
+    tol = spec.tol
+    obj = Objective(target, spec.fit.lengths, tol, Tracker(time_weight=tracker.time_weight),
+                    spec.dt_ms)
     ev = obj(Ensemble.from_sets([best]), "final", keep_aligned=True)
     # One computation: the numbers printed and `reached_tolerances` come from this same row,
-    # which is the objective's own row for this member (issue 5 problems 1 and 2).
+    # which is the objective's own row for this member (the search and the report agree).
     final = ev.row(0)
     final["n_fft"] = obj.lengths.n_fft
     final["reached_tolerances"] = bool(ev.within(tol)[0])
@@ -111,7 +114,8 @@ def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], trac
     # when a later one was worse and its set was kept), else the last stage.
     last = next((s for s in reversed(stages) if s.best is best),
                 stages[-1] if stages else None)
-    noise_j = obj.noise_floor(pixel_cm_of(target))
+    noise_cm, noise_source = noise_of_floor(target, spec.noise)
+    noise_j = obj.noise_floor(noise_cm)
     near = None
     if last is not None and last.objective is not None:
         vals, js = last.objective.archive()
@@ -122,7 +126,7 @@ def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], trac
     channels = list(target.channels)
     report: dict[str, Any] = {
         "waveform": target.source,
-        "method": method,
+        "method": spec.method,
         "time_weight": tracker.time_weight,
         "short_clip": bool(obj.short),
         "tolerances": {"f_hz": tol.f_hz, "h_cm": tol.h_cm, "A_cm": tol.a_cm},
@@ -142,11 +146,21 @@ def finish(target: Waveform, best: ParameterSet, stages: list[StageResult], trac
         # Which fold carries the asymmetry (Q_lr is a max/min and does not say).
         "fold_sides": {k: float(v) for k, v in fold_sides(best.m, best.k).items()},
         "uncertainty": unc,
+        # The camera noise the report's noise floor is computed at.
+        "noise": {"cm": noise_cm, "source": noise_source, "objective": noise_j},
     }
     if best.n == 3:
         report["factors_on_nominal"] = {k: np.round(v, 6).tolist()
                                         for k, v in factors_on_nominal(best).items()}
     return TuneResult(best, stages, report, tracker, ev, obj, near_optimal=near)
+
+
+def noise_of_floor(target: Waveform, noise: Noise) -> tuple[float, str]:
+    """(cm, source) of the noise floor: the given noise, else one pixel of the scale the
+    waveform states (NaN, and a floor of 0, where it states none)."""
+    if noise.cm is not None:
+        return noise.cm, noise.source
+    return pixel_cm_of(target), "1 pixel of the waveform's stated scale (no noise given)"
 
 
 def add_region(rep: dict[str, Any], reg: Any) -> None:

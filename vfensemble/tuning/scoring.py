@@ -115,10 +115,6 @@ FINE = Lengths("fine", 280.0, 256.0, 512, 20.0)
 # (the 1-pixel noise floor is 0.49), so only then does J tell P1's basin from others.
 SETTLED = Lengths("fine, settled", 320.0, 256.0, 512, 60.0)
 SHORT_TRANSIENT_MS = 40.0  # short clips: the model must be past its onset
-# f0 profile (option `fit_f0`): the time-stretch factors r a member may get, and the
-# oversampling of the simulated edges that the stretch is interpolated from.
-F0_STRETCH_MAX = 1.1
-F0_OVERSAMPLE_MAX = 10
 
 
 def adapt(spec: Lengths, target: Waveform) -> Lengths:
@@ -301,19 +297,7 @@ def score(xp: Experiment, model: np.ndarray, diverged: np.ndarray, keep_aligned:
     finite = np.isfinite(model).all(axis=(1, 2)) & ~np.asarray(diverged, dtype=bool)
     safe = np.where(finite[:, None, None], model, 0.0)
     ok = sustained(model, diverged)  # the project's one rule (analysis.regimes)
-    # How far a member that does not sustain falls short: the last third's swing.
-    p2 = np.ptp(safe[:, 2 * safe.shape[1] // 3:], axis=1).max(axis=1)
-    nan = np.full((n_mem, c), np.nan)
-    out = Evaluation(
-        objective=PENALTY * (2.0 - np.minimum(p2 / max(xp.exp_ptp, 1e-12), 1.0)),
-        sustained=np.zeros(n_mem, bool), f_tilde_hz=np.full(n_mem, np.nan),
-        h_tilde_cm=nan.copy(), a_tilde_cm=nan.copy(), time_rms_cm=np.full(n_mem, np.nan),
-        spectral_cm=np.full(n_mem, np.nan), phase_lr_err_deg=np.full((n_mem, nseg), np.nan),
-        closed_err=np.full((n_mem, nseg), np.nan), delay_ms=np.full(n_mem, np.nan),
-        exp_f0_hz=nan.copy(), model_f0_hz=nan.copy(), exp_a0_cm=nan.copy(),
-        model_a0_cm=nan.copy(), exp_h_cm=nan.copy(), model_h_cm=nan.copy(),
-        exp_phase_rad=nan.copy(), model_phase_rad=nan.copy(),
-        window=np.zeros(n_mem, dtype=np.int64))
+    out = _penalized(xp, safe)
     idx = np.flatnonzero(ok)
     n_res = 1 + 2 * c + xp.lengths.n_fft * c + (xp.lengths.n_fft // 2 + 1) * c
     n_t = xp.lengths.n_fft
@@ -327,7 +311,7 @@ def score(xp: Experiment, model: np.ndarray, diverged: np.ndarray, keep_aligned:
     max_lag = max(2, min(xp.exp.shape[0], model.shape[1]) // (2 if xp.short else 4))
     # Each member keeps its own aligned window (own_window), cut to the stage's FFT
     # length: a member's numbers never depend on the batch it was simulated in, so the
-    # search and the final report agree (issue 5 problem 1).
+    # search and the final report agree.
     al = align(xp.exp, safe[idx], xp.fs, max_lag=max_lag, own_window=True,
                peak_fraction=PEAK_FRACTION)
     win = np.minimum(al.length, xp.lengths.n_fft)
@@ -345,16 +329,9 @@ def score(xp: Experiment, model: np.ndarray, diverged: np.ndarray, keep_aligned:
             feats[k][g] = v
     # The likelihood at its own, maximum-likelihood delay (J keeps the thesis' alignment),
     # on the same samples of the data for every member.
-    if likelihood_model is None:
-        n_w, span = likelihood_window(xp)
-        n_w = max(1, min(n_w, safe.shape[1] - span - 4))
-        # Delays 1 ... span + 1: the cubic needs a model sample before the first position.
-        tau = least_squares_delay(xp.exp[:n_w], safe[idx], 1, span + 1)
-        lik = shift_signal(safe[idx], np.arange(n_w)[None, :] + tau[:, None])
-    else:
-        lik = np.where(np.isfinite(likelihood_model[idx]), likelihood_model[idx], 0.0)
-        n_w = lik.shape[1]
-    diff = xp.exp[None, :n_w] - lik
+    diff = _likelihood_difference(xp, safe[idx], None if likelihood_model is None
+                                  else likelihood_model[idx])
+    n_w = diff.shape[1]
     # Scaled to n_fft samples per channel, so that experiments of other lengths compare.
     misfit = np.sum(diff ** 2, axis=(1, 2)) * n_t / n_w
     if residuals:
@@ -387,6 +364,44 @@ def score(xp: Experiment, model: np.ndarray, diverged: np.ndarray, keep_aligned:
         out.aligned_model[idx] = np.where(past, np.nan, al.model[:, :n_w])
         out.aligned_exp[idx] = np.where(past, np.nan, al.exp[:, :n_w])
     return out
+
+
+def _penalized(xp: Experiment, safe: np.ndarray) -> Evaluation:
+    """The Evaluation of members (N, samples, C) none of which sustains vibration: J the
+    penalty graded by the last third's swing against the experiment's, every error NaN."""
+    n_mem, _, c = safe.shape
+    nseg = c // 2
+    # How far a member that does not sustain falls short: the last third's swing.
+    p2 = np.ptp(safe[:, 2 * safe.shape[1] // 3:], axis=1).max(axis=1)
+    nan = np.full((n_mem, c), np.nan)
+    return Evaluation(
+        objective=PENALTY * (2.0 - np.minimum(p2 / max(xp.exp_ptp, 1e-12), 1.0)),
+        sustained=np.zeros(n_mem, bool), f_tilde_hz=np.full(n_mem, np.nan),
+        h_tilde_cm=nan.copy(), a_tilde_cm=nan.copy(), time_rms_cm=np.full(n_mem, np.nan),
+        spectral_cm=np.full(n_mem, np.nan), phase_lr_err_deg=np.full((n_mem, nseg), np.nan),
+        closed_err=np.full((n_mem, nseg), np.nan), delay_ms=np.full(n_mem, np.nan),
+        exp_f0_hz=nan.copy(), model_f0_hz=nan.copy(), exp_a0_cm=nan.copy(),
+        model_a0_cm=nan.copy(), exp_h_cm=nan.copy(), model_h_cm=nan.copy(),
+        exp_phase_rad=nan.copy(), model_phase_rad=nan.copy(),
+        window=np.zeros(n_mem, dtype=np.int64))
+
+
+def _likelihood_difference(xp: Experiment, safe: np.ndarray,
+                           aligned: np.ndarray | None) -> np.ndarray:
+    """x_e − x_m (G, n_w, C) of the likelihood (`score`): the experiment's first n_w
+    samples against `aligned` (G, n_w, C), the model at its maximum-likelihood delay, or,
+    without it, the cubic interpolation of `safe` (G, samples, C) at the delay found in it
+    (n_w shortened to samples − span − 4 where `safe` cannot reach every delay)."""
+    if aligned is None:
+        n_w, span = likelihood_window(xp)
+        n_w = max(1, min(n_w, safe.shape[1] - span - 4))
+        # Delays 1 ... span + 1: the cubic needs a model sample before the first position.
+        tau = least_squares_delay(xp.exp[:n_w], safe, 1, span + 1)
+        lik = shift_signal(safe, np.arange(n_w)[None, :] + tau[:, None])
+    else:
+        lik = np.where(np.isfinite(aligned), aligned, 0.0)
+        n_w = lik.shape[1]
+    return xp.exp[None, :n_w] - lik
 
 
 def _features(xp: Experiment, e_w: np.ndarray, m_w: np.ndarray, nseg: int) -> dict[str, np.ndarray]:

@@ -40,7 +40,6 @@ from collections.abc import Callable
 import numpy as np
 
 from ..ensemble import Ensemble
-from ..errors import SpecError
 from ..params import ParameterSet
 from ..waveform import Waveform
 from .objective import (
@@ -55,6 +54,9 @@ from .objective import (
 from .stage import StageResult
 
 MIN_STEP = 1e-3  # a ρ or σ step below 0.1 %: the stage has stalled, hand over
+COARSE_ROUNDS = 4  # the coarse steps repeated while the frequency moves, at most
+FINE_ROUNDS = 5  # the fine stage's rounds of ρ then σ iterations, at most
+FINE_ITERATIONS = 8  # ρ (or σ) iterations per round, at most
 THESIS_ZETA_OPEN = 0.4
 # The middle of Appendix A's ζ_closed (0.6-0.8); the coarse stage's step 3 moves it.
 THESIS_ZETA_CLOSED = 0.7
@@ -139,7 +141,7 @@ def find_vibration(obj: Objective, cur: ParameterSet, actions: list[str], stage:
 
 
 def coarse_stage(target: Waveform, start: ParameterSet, tol: Tolerances, tracker: Tracker,
-                 dt_ms: float | None = None, max_rounds: int = 4) -> StageResult:
+                 dt_ms: float | None = None) -> StageResult:
     """The four coarse steps (module docstring), repeated while the frequency moves."""
     obj = Objective(target, COARSE, tol, tracker, dt_ms)
     m0, t0 = tracker.members, tracker.wall_s
@@ -153,7 +155,7 @@ def coarse_stage(target: Waveform, start: ParameterSet, tol: Tolerances, tracker
     spans = {1: 0.15, 2: 0.15, 3: 1.0, 4: 0.15}
     f_move = 2.0 * tol.f_hz
     u5 = np.linspace(-1.0, 1.0, 5)
-    for rnd in range(max_rounds):
+    for rnd in range(COARSE_ROUNDS):
         changed = False
         step = 1
         while step <= 4:
@@ -224,9 +226,8 @@ def coarse_stage(target: Waveform, start: ParameterSet, tol: Tolerances, tracker
 
 
 def fine_stage(target: Waveform, start: ParameterSet, tol: Tolerances, tracker: Tracker,
-               dt_ms: float | None = None, max_rounds: int = 5, max_iter: int = 8,
-               fallback: ParameterSet | None = None,
-               kappa_rule: str = "next") -> StageResult:
+               dt_ms: float | None = None, fallback: ParameterSet | None = None
+               ) -> StageResult:
     """ρ and σ^α_i iterations (module docstring) until the three tolerances hold.
     `records`: one dict per accepted ρ or σ step and a last one with the products
     ("total": ρ, σ (2, n))."""
@@ -260,10 +261,10 @@ def fine_stage(target: Waveform, start: ParameterSet, tol: Tolerances, tracker: 
     rho_total = 1.0
     sigma_total = np.ones((2, cur.n))
     records: list[dict] = []
-    for rnd in range(max_rounds):
+    for rnd in range(FINE_ROUNDS):
         if done(row) or min(s_rho, s_sig) < MIN_STEP:
             break
-        for it in range(max_iter):
+        for it in range(FINE_ITERATIONS):
             if abs(row["f_err_hz"]) <= tol.f_hz:
                 break
             rho0 = float(np.nanmean(np.array(row["model_f0_hz"], dtype=float))
@@ -284,10 +285,10 @@ def fine_stage(target: Waveform, start: ParameterSet, tol: Tolerances, tracker: 
             records.append({"kind": "rho", "round": rnd + 1, "iteration": it + 1,
                             "rho": float(rho[i]), "objective": row["objective"]})
             s_rho = max(s_rho * 0.3, 1e-4)
-        for it in range(max_iter):
+        for it in range(FINE_ITERATIONS):
             if done(row):
                 break
-            ens, sig = _sigma_family(cur, row, tol, s_sig, kappa_rule)
+            ens, sig = _sigma_family(cur, row, tol, s_sig)
             i, ev, cr = _pick(obj, ens, minimax, f"fine: round {rnd + 1} sigma {it + 1}")
             if not np.isfinite(cr[i]) or np.all(sig[i] == 1.0):
                 s_sig /= 2
@@ -311,28 +312,20 @@ def fine_stage(target: Waveform, start: ParameterSet, tol: Tolerances, tracker: 
                        reached, actions, obj, records)
 
 
-def segment_factors(sig: np.ndarray, kappa_rule: str = "next"
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def segment_factors(sig: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Factors of the fine stage's σ per fold and segment, `sig` (K, 2, n): for m and k
-    (K, 2, 1, n) (both layers) and for κ (K, 2, 1, n + 1). Which κ moves with segment i is
-    the [choice] of MODEL.md section 4: "next" κ_{i+1}, "anchor" the anchor spring of an
-    end segment (κ_1 for the first, κ_{n+1} for the last) and none for a middle one; both
-    reproduce eq. 5.9 (the dorsal segment moves κ_4 only)."""
+    (K, 2, 1, n) (both layers) and for κ (K, 2, 1, n + 1), κ_{i+1} moving with segment i
+    (the thesis leaves the choice open; this one reproduces eq. 5.9, whose dorsal segment
+    moves κ_4 only)."""
     k_n, _, n = sig.shape
     mk = sig[:, :, None, :]
     kap = np.ones((k_n, 2, 1, n + 1))
-    if kappa_rule == "next":
-        kap[:, :, 0, 1:] = sig
-    elif kappa_rule == "anchor":
-        kap[:, :, 0, 0] = sig[:, :, 0]
-        kap[:, :, 0, n] = sig[:, :, n - 1]
-    else:
-        raise SpecError(f"kappa_rule: expected 'next' or 'anchor', got {kappa_rule!r}")
+    kap[:, :, 0, 1:] = sig
     return mk, kap
 
 
-def _sigma_family(cur: ParameterSet, row: dict, tol: Tolerances, step: float,
-                  kappa_rule: str) -> tuple[Ensemble, np.ndarray]:
+def _sigma_family(cur: ParameterSet, row: dict, tol: Tolerances, step: float
+                  ) -> tuple[Ensemble, np.ndarray]:
     """The σ grid of one fine iteration, per fold and segment (MODEL.md section 4): for
     every channel (fold α, segment i) outside ε_h or ε_A, σ^α_i alone on 5 values around
     the prediction σ0 = A_model / A_exp of that channel (other σ = 1), all of them together
@@ -359,7 +352,7 @@ def _sigma_family(cur: ParameterSet, row: dict, tol: Tolerances, step: float,
             s[out] = sig0[out] * v
             cands.append(s)
     sig = np.array(cands).reshape(-1, 2, n)  # channels: left segments first (fold 0 = L)
-    mk, kap = segment_factors(sig, kappa_rule)
+    mk, kap = segment_factors(sig)
     return family(cur, sig.shape[0], m=mk, k=mk, kappa=kap), sig
 
 

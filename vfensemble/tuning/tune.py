@@ -1,10 +1,13 @@
-"""`tune(...)`: the thesis stages and/or the global search against one waveform
-(issue 5 section 1); the report of what they reached is `report.finish`'s.
+"""`tune(...)`: the thesis stages and/or the global search against one waveform, the
+report of what they reached (`report.finish`), then the steps after the fit: the region
+of the asymmetry plane (`region.profile_region`). A step is a function of the fit's
+result and the `TuneSpec`, run when its spec field is set.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -14,67 +17,54 @@ from ..params import ParameterSet
 from ..waveform import Waveform
 from . import report
 from .global_search import global_search
-from .objective import FINE, SETTLED, Budget, Lengths, Objective, Tolerances, Tracker
-from .region import SPAN_LOG, RegionSpec, profile_region, q_of
+from .objective import Budget, Objective, Tracker
+from .profile import q_of
+from .region import SPAN_LOG, profile_region
+from .region_result import Region
 from .report import TuneResult, q_factors
-from .space import DIMENSIONS, WIDE_DIMENSIONS
+from .spec import TuneSpec
 from .stage import StageResult
 from .start import data_driven_start
 from .thesis import thesis_tune
 
-METHODS = ("thesis", "global", "both")
-# Global step (in the [0, 1] coordinates) around a data-driven start: the start's basin is
-# narrow; at the default 0.15 no member of 6000 improved on it (P1 twin, README).
-DATA_START_SIGMA = 0.04
+# Members of one global search when the tune has no budget.
+GLOBAL_BUDGET = 6000
 
 
-def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
-         tol: Tolerances | None = None, budget: int | None = None, seed: int = 0,
-         dt_ms: float | None = None,
+def tune(target: Waveform, start: ParameterSet, spec: TuneSpec | None = None, *,
          on_improve: Callable[[ParameterSet, dict, str], None] | None = None,
-         data_start: bool = False, starts: int = 1, time_weight: float = 1.0,
-         region: RegionSpec | None = None) -> TuneResult:
-    """Tune `start` to `target` (cm) by `method` (thesis, global or both).
+         **options: Any) -> TuneResult:
+    """Tune `start` to `target` (cm) as `spec` says (a `TuneSpec`, or its fields as keyword
+    `options`: `tune(wf, ps, method="global", budget=600)`); `on_improve(set, row, stage)`
+    after every improvement (the CLI writes params.toml from it).
 
-    Option `region`: then the region of the (Q_lr, Q_ap) plane the waveform allows
-    (`region.profile_region` around the tuned set, the other starts' sets and the
-    near-optimal sets farthest from it on the plane) is computed too, `TuneResult.region`,
-    and the report leads with it (`report.add_region`); the CLI's default. Method both
-    then runs the global search after the thesis stages even when they reach the
-    tolerances.
+    Method thesis, global or both. `region` (a `RegionSpec`): then the region of the
+    (Q_lr, Q_ap) plane the waveform allows (`region.profile_region` around the tuned set,
+    the other starts' sets and the near-optimal sets farthest from it on the plane) is
+    computed too, `TuneResult.region`, and the report leads with it (`report.add_region`);
+    the CLI's default. Method both then runs the global search after the thesis stages
+    even when they reach the tolerances.
 
-    Option `data_start`: first move `start` to the data-driven start (`start.py`: rest
-    positions, per-fold and common scalings, ζ_closed and Ps estimated from the waveform),
-    and the global search from there (method global or both; the thesis stages, whose
-    σ and ρ steps the start already takes, are not run); the start, the global search and
-    the final report then use `objective.SETTLED` (60 ms onset dropped), and the global
-    search searches
-    WIDE_DIMENSIONS (d per layer, ζ) with a step of DATA_START_SIGMA around the start.
+    `data_start`: first move `start` to the data-driven start (`start.py`: rest positions,
+    per-fold and common scalings, ζ_closed and Ps estimated from the waveform), and the
+    global search from there (the thesis stages, whose σ and ρ steps the start already
+    takes, are not run); the start, the global search, the region and the final report
+    then use `objective.SETTLED` (60 ms onset dropped), and the global search searches
+    WIDE_DIMENSIONS (d per layer, ζ) with a step of DATA_START_SIGMA around the start
+    (`TuneSpec.fit`, `TuneSpec.search`).
 
-    Option `starts`: that many global searches (seeds seed, seed + 1, ...), the budget split
+    `starts`: that many global searches (seeds seed, seed + 1, ...), the budget split
     evenly, the lowest J kept (`_portfolio`); the near-optimal members of all of them give
-    the uncertainty (measured on the twins: README, tuning). Neither option is the default.
-
-    Option `time_weight`: w of the time-domain term of J (objective module docstring) for
-    every objective of the tune, the final report included."""
-    if method not in METHODS:
-        raise SpecError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
-    if budget is not None and budget < 1:
-        raise SpecError(f"--budget: must be a positive number of members, got {budget}")
+    the uncertainty. `time_weight`: w of the time-domain term of J for every objective of
+    the tune. `noise` (a `Noise`): the camera noise the region and the report's noise floor
+    use (not given: the region estimates it from the best fit, the report uses one pixel)."""
+    spec = TuneSpec.of(spec, **options)
     if target.data.shape[1] != 2 * start.n:
         raise SpecError(f"{target.source}: {target.data.shape[1]} channels, but the model has "
                         f"{start.n} segments per fold ({2 * start.n} channels)")
-    if not (np.isfinite(time_weight) and time_weight > 0):
-        raise SpecError(f"--time-weight: must be a finite number > 0, got {time_weight!r}")
-    if starts < 1:
-        raise SpecError(f"--starts: must be a positive number of global searches, got {starts}")
-    if data_start and method == "thesis":
-        raise SpecError("--data-start: runs the data-driven start and the global search; "
-                        "use --method global or both")
     if target.units != "cm":
         raise SpecError(f"{target.source}: units {target.units!r}; tune needs cm "
                         "(convert pixels with a stated scale first)")
-    tol = tol or Tolerances()
     trajectory: list[dict] = []
 
     def improved(ps: ParameterSet, row: dict, stage: str) -> None:
@@ -84,55 +74,60 @@ def tune(target: Waveform, start: ParameterSet, *, method: str = "both",
         if on_improve is not None:
             on_improve(ps, row, stage)
 
-    tracker = Tracker(budget=Budget(budget), on_improve=improved, time_weight=time_weight)
+    tracker = Tracker(budget=Budget(spec.budget), on_improve=improved,
+                      time_weight=spec.time_weight)
+    stages, best = _fit(target, start, spec, tracker)
+    out = report.finish(target, best, stages, tracker, spec)
+    out.trajectory = trajectory
+    if spec.region is not None:
+        out.region = region_step(target, out, spec)
+        report.add_region(out.report, out.region)
+    return out
+
+
+def _fit(target: Waveform, start: ParameterSet, spec: TuneSpec, tracker: Tracker
+         ) -> tuple[list[StageResult], ParameterSet]:
+    """The stages of the fit (the data-driven start or the thesis stages, then the global
+    search where the method asks for it) and the set they hand on (the global search's
+    only when no worse than what it started from)."""
     stages: list[StageResult] = []
-    best = start
-    lengths: Lengths = SETTLED if data_start else FINE
-    g_opts = {"dims": WIDE_DIMENSIONS, "sigma0": DATA_START_SIGMA} if data_start else {}
-    if data_start:
-        stages.append(data_driven_start(target, start, tracker, tol, lengths=lengths,
-                                        dt_ms=dt_ms))
-        best = start = stages[-1].best
-    if method in ("thesis", "both") and not data_start:
-        stages += thesis_tune(target, start, tol, tracker, dt_ms)
-        best = stages[-1].best if stages else start
+    if spec.data_start:
+        stages.append(data_driven_start(target, start, tracker, spec.tol,
+                                        lengths=spec.fit.lengths, dt_ms=spec.dt_ms))
+    elif spec.method in ("thesis", "both"):
+        stages += thesis_tune(target, start, spec.tol, tracker, spec.dt_ms)
+    best = stages[-1].best if stages else start
     reached = bool(stages) and stages[-1].reached
     # With a region the thesis stages' "within tolerances" is not enough: the region is
     # only as good as the optimum it is built around, and 1 px of noise lets the first set
     # within ε_f, ε_h, ε_A lie far from it, so method both always hands over then.
-    run_global = method == "global" or (method == "both" and (
-        data_start or not reached or region is not None))
-    if method == "thesis" and stages and not reached:
+    run_global = spec.method == "global" or (spec.method == "both" and (
+        spec.data_start or not reached or spec.region is not None))
+    if spec.method == "thesis" and stages and not reached:
         stages[-1].actions.append("method thesis: global search not run (use --method both "
                                   "to hand over automatically)")
-    if run_global:
-        left = int(tracker.remaining) if budget is not None else 6000 * starts
-        if left >= 16 * starts:
-            stages.append(_portfolio(target, best, tol, tracker, left, seed, starts, dt_ms,
-                                     lengths, g_opts))
-            if stages[-1].row["objective"] <= _final_j(stages[:-1]):
-                best = stages[-1].best
-            else:
-                stages[-1].actions.append(f"global: no better than the {stages[-2].name} "
-                                          "stage; kept its set")
-        else:
-            stages.append(StageResult("global", best, stages[-1].row if stages else {}, 0, 0.0,
-                                      False, ["global: budget exhausted before the search"]))
-    out = report.finish(target, best, stages, tracker, tol, dt_ms, method, lengths)
-    out.trajectory = trajectory
-    if region is not None:
-        dims = WIDE_DIMENSIONS if data_start else DIMENSIONS
-        others = [a for s in stages if s.best is best for a in s.alternatives]
-        seeds = [best] + others + _far_seeds(out, best)
-        out.region = profile_region(
-            target, seeds, lengths=lengths, tol=tol, dims=dims, dt_ms=dt_ms,
-            level=region.level, noise_cm=region.noise_cm, noise_source=region.noise_source,
-            n_lr=region.n_lr, n_ap=region.n_ap, n_joint=region.n_joint,
-            max_iterations=region.max_iterations,
-            budget=region.budget,
-            time_weight=time_weight, on_progress=region.on_progress)
-        report.add_region(out.report, out.region)
-    return out
+    if not run_global:
+        return stages, best
+    left = int(tracker.remaining) if spec.budget is not None else GLOBAL_BUDGET * spec.starts
+    if left < 16 * spec.starts:
+        stages.append(StageResult("global", best, stages[-1].row if stages else {}, 0, 0.0,
+                                  False, ["global: budget exhausted before the search"]))
+        return stages, best
+    stages.append(_portfolio(target, best, tracker, spec, left))
+    if stages[-1].row["objective"] <= _final_j(stages[:-1]):
+        return stages, stages[-1].best
+    stages[-1].actions.append(f"global: no better than the {stages[-2].name} stage; kept "
+                              "its set")
+    return stages, best
+
+
+def region_step(target: Waveform, res: TuneResult, spec: TuneSpec) -> Region:
+    """The region around the tuned set (`spec.region`), seeded by the other local optima
+    its stage ended in and the tune's near-optimal sets farthest from it (`_far_seeds`)."""
+    best = res.best
+    others = [a for s in res.stages if s.best is best for a in s.alternatives]
+    seeds = [best] + others + _far_seeds(res, best)
+    return profile_region(target, seeds, spec.region, spec.fit, spec.noise)
 
 
 def _far_seeds(res: TuneResult, best: ParameterSet, count: int = 2) -> list[ParameterSet]:
@@ -153,14 +148,14 @@ def _far_seeds(res: TuneResult, best: ParameterSet, count: int = 2) -> list[Para
     return out
 
 
-def _portfolio(target: Waveform, base: ParameterSet, tol: Tolerances, tracker: Tracker,
-               budget: int, seed: int, starts: int, dt_ms: float | None, lengths: Lengths,
-               g_opts: dict) -> StageResult:
+def _portfolio(target: Waveform, base: ParameterSet, tracker: Tracker, spec: TuneSpec,
+               budget: int) -> StageResult:
     """`starts` independent global searches from `base` (seeds seed, seed + 1, ...), the
     budget split evenly; the one with the lowest J wins. The near-optimal members of all of
     them give the uncertainty: a Q_lr that differs between local optima of similar J is not
     pinned by the data, and the spread says so."""
     runs: list[StageResult] = []
+    seed, starts = spec.seed, spec.starts
     m0 = tracker.members
     hook = tracker.on_improve
     best_j = [np.inf]
@@ -179,15 +174,16 @@ def _portfolio(target: Waveform, base: ParameterSet, tol: Tolerances, tracker: T
         for k in range(starts):
             # The last search also gets what the others left unspent.
             per = share // starts if k < starts - 1 else share - (tracker.members - m0)
-            runs.append(global_search(target, base, tol, tracker, budget=per, seed=seed + k,
-                                      dt_ms=dt_ms, lengths=lengths, **g_opts))
+            runs.append(global_search(target, base, tracker, spec.fit, spec.search,
+                                      budget=per, seed=seed + k))
     finally:
         tracker.on_improve = hook
     if starts == 1:
         return runs[0]
     # Judged as the final report will judge the set: simulated itself, not stretched in
     # time (the f0 profile agrees with it only to the integration error).
-    judge = Objective(target, lengths, tol, Tracker(time_weight=tracker.time_weight), dt_ms)
+    judge = Objective(target, spec.fit.lengths, spec.tol,
+                      Tracker(time_weight=tracker.time_weight), spec.dt_ms)
     plain = judge(Ensemble.from_sets([r.best for r in runs]), "global: portfolio").objective
     tracker.budget.charge(len(runs))
     win = int(np.argmin(plain))
