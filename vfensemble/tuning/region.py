@@ -1,5 +1,5 @@
-"""The region of the (Q_lr, Q_ap) plane (docs/model.md, eqs. 5.11-5.14) that a waveform
-allows at its noise level: profile likelihood (Raue et al. 2009, Bioinformatics 25:1923).
+"""The region of the (Q_lr, Q_ap) plane (docs/model.md §5) that a waveform allows at its
+noise level: profile likelihood (Raue et al. 2009, Bioinformatics 25:1923).
 
 Likelihood: Gaussian camera noise of rms σ (cm) on the aligned edge waveforms, so
 −2 log L = χ² = Σ (x_e − x_m)² / σ² over the member's aligned window (`scoring`'s

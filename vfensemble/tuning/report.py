@@ -11,8 +11,8 @@ window; shortened for a shorter waveform), under the keys `f_err_hz`, `h_err_max
 `A_err_max_cm`; `reached_tolerances` is read from those same numbers. The uncertainty comes
 from the near-optimal members (J within 5 % of the best plus the objective's noise floor,
 the J that one pixel of measurement noise alone gives) the final stage evaluated: the
-spread (min, max, std) of every parameter's factor on nominal and of (Q_lr, Q_ap)
-(docs/model.md, eqs. 5.11-5.14).
+spread (min, max, std) of every parameter's factor on nominal and of (Q_lr, Q_ap) of
+docs/model.md §5.
 """
 
 from __future__ import annotations
@@ -255,7 +255,7 @@ def report_markdown(rep: dict[str, Any]) -> str:
                        strict=False):
         lines.append(f"| {c} | {num(h, '+.4f')} | {num(a, '+.4f')} |")
     u = rep["uncertainty"]
-    lines += ["", "## Asymmetry (MODEL.md section 5)", "",
+    lines += ["", "## Asymmetry (docs/model.md §5)", "",
               f"Q_lr = {rep['Q_lr']:.4f}, Q_ap = {rep['Q_ap']:.4f}; right/left sums: "
               f"mass {rep['fold_sides']['m_right_over_left']:.4f}, stiffness "
               f"{rep['fold_sides']['k_right_over_left']:.4f}"]

@@ -1,4 +1,4 @@
-"""The pure scoring of model traces against one experimental waveform (MODEL.md sections 3
+"""The pure scoring of model traces against one experimental waveform (docs/model.md §3
 and 4): `score(experiment, model, diverged)` -> `Evaluation`. No simulation, budget, archive
 or callback here: the same inputs give the same numbers (`objective.Objective` simulates,
 counts and keeps the archive).
@@ -25,7 +25,7 @@ Objective (dimensionless, smaller is better; tolerances ε_f, ε_h, ε_A of the 
 J = (f̃/ε_f)² + mean_c (h̃_c/ε_h)² + mean_c (Ã_c/ε_A)² + w (e_time/ε_A)² + (e_spec/ε_A)²,
 w = 1 by default (`Experiment.time_weight`, `tune --time-weight`). Only e_time is the
 likelihood of the data under Gaussian camera noise: h̃ (peak-to-peak of noisy edges) and the
-amplitude spectra carry a noise bias that a model can trade against its shape (README,
+amplitude spectra carry a noise bias that a model can trade against its shape (docs/tuning.md,
 tuning; `data/synthetic/lookalikes/`). The likelihood itself is `Evaluation.misfit_cm2`
 (the squared difference summed over the window, scaled to `n_fft` samples per channel),
 which the region (`region.py`) uses: aligned at its own delay, the one of least squared
@@ -59,15 +59,15 @@ from ..waveform import Waveform
 
 PENALTY = 1e4
 # Alignment by the largest unbiased cross-correlation over the lag range, not the thesis'
-# first peak (MODEL.md section 3, `analysis.align`'s default): for a subharmonic waveform the
-# peak nearest zero lag is half a pattern off (README, tuning).
+# first peak (docs/model.md §3, `analysis.align`'s default): for a subharmonic waveform the
+# peak nearest zero lag is half a pattern off (docs/tuning.md).
 PEAK_FRACTION = 0.0
 CLOSED_FRACTION = 0.02  # a segment is closed where its gap is below 2 % of its largest gap
 
 
 @dataclass(frozen=True)
 class Tolerances:
-    """ε_f (Hz), ε_h and ε_A (cm) of the thesis' fine stage (MODEL.md section 4)."""
+    """ε_f (Hz), ε_h and ε_A (cm) of the thesis' fine stage (docs/model.md §4)."""
 
     f_hz: float = 1.0
     h_cm: float = 0.01

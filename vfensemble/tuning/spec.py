@@ -24,7 +24,7 @@ from .space import DIMENSIONS, WIDE_DIMENSIONS
 METHODS = ("thesis", "global", "both")
 LEVEL = 0.95
 # Global step (in the [0, 1] coordinates) around a data-driven start: the start's basin is
-# narrow; at the default 0.15 no member of 6000 improved on it (P1 twin).
+# narrow; at the default 0.15 no member of 6000 improved on it (P1 twin, docs/tuning.md).
 DATA_START_SIGMA = 0.04
 
 

@@ -55,9 +55,10 @@ def tune(target: Waveform, start: ParameterSet, spec: TuneSpec | None = None, *,
 
     `starts`: that many global searches (seeds seed, seed + 1, ...), the budget split
     evenly, the lowest J kept (`_portfolio`); the near-optimal members of all of them give
-    the uncertainty. `time_weight`: w of the time-domain term of J for every objective of
-    the tune. `noise` (a `Noise`): the camera noise the region and the report's noise floor
-    use (not given: the region estimates it from the best fit, the report uses one pixel)."""
+    the uncertainty (measured on the twins: docs/tuning.md). `time_weight`: w of the
+    time-domain term of J for every objective of the tune. `noise` (a `Noise`): the camera
+    noise the region and the report's noise floor use (not given: the region estimates it
+    from the best fit, the report uses one pixel)."""
     spec = TuneSpec.of(spec, **options)
     if target.data.shape[1] != 2 * start.n:
         raise SpecError(f"{target.source}: {target.data.shape[1]} channels, but the model has "
