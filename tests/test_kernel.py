@@ -11,6 +11,7 @@ from scipy.integrate import solve_ivp
 
 from vfensemble.ensemble import Ensemble
 from vfensemble.kernels import StateLayout, build
+from vfensemble.kernels.target import current as current_target
 from vfensemble.params import nominal, preset, subject
 from vfensemble.reference import Reference
 from vfensemble.simulate import initial_state, simulate
@@ -152,9 +153,11 @@ def test_member_alone_equals_member_in_a_random_ensemble(rng):
 
 def test_lanes_are_the_default_on_the_cpu_for_small_n_only():
     from vfensemble.kernels import LANES, LANES_MAX_N
-    from vfensemble.kernels.body_cover import default_lanes
+    from vfensemble.kernels.body_cover import LANES_512, default_lanes
 
-    assert [default_lanes(n) for n in (1, 3, 4, 5)] == [LANES, LANES, 0, 0]
+    # one 512-bit register of float64 lanes where the vectorizer plans with 512 bits
+    w = LANES_512 if current_target().vector_bits == 512 else LANES
+    assert [default_lanes(n) for n in (1, 3, 4, 5)] == [w, w, 0, 0]
     assert LANES_MAX_N == 3 and default_lanes(3, "cuda") == 0
 
 
@@ -286,7 +289,10 @@ def test_offline_cache_is_on_in_the_user_cache():
 
     cfg = ti.lang.impl.current_cfg()
     assert cfg.offline_cache
-    assert Path(cfg.offline_cache_file_path) == cache_dir() / "taichi"
+    # one folder per LLVM target: kernels vectorized for one CPU are not reused on another
+    target = current_target()
+    assert Path(cfg.offline_cache_file_path) == cache_dir() / "taichi" / (target.name
+                                                                           or "default")
 
 
 def test_cache_dir_falls_back_when_not_writable(tmp_path, monkeypatch):
