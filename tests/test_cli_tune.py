@@ -196,7 +196,7 @@ def test_interrupt_leaves_the_best_set_so_far(tmp_path, monkeypatch):
 
 
 CAL = "vfensemble/data/synthetic/calibration/C_paralysis_1.csv"
-SMALL_REGION = ("--region-grid", 2, "--region-iterations", 1)
+SMALL_REGION = ("--region-method", "profile", "--region-grid", 2, "--region-iterations", 1)
 
 
 @pytest.fixture(scope="module")

@@ -153,7 +153,52 @@ def main() -> None:
     (args.out / f"{args.name}.json").write_text(json.dumps(meta, indent=1) + "\n")
     print(f"trained on {meta['training_rows']} rows in {train_s:.0f} s; best validation "
           f"NLL {best:.4f}; wrote {args.out / args.name}.npz")
+    write_temperature(args.sweep, args.out, args.name)
     write_bank(args.sweep, args.out, args.name)
+
+
+TEMPERATURES = (1.0, 1.05, 1.1, 1.15, 1.2, 1.3)
+LEVELS = (0.5, 0.8, 0.95)
+
+
+def write_temperature(sweep: Path, out: Path, name: str) -> None:
+    """The temperature T (every mixture component's spread × T) that minimizes the largest
+    |coverage − level| at 50/80/95 % on the validation members (ids ≡ 0 mod 20, never
+    trained on, one image each), written into the .json with the coverage at every T."""
+    from vfensemble.posterior.estimator import Mixture, credibility, load_estimator
+    from vfensemble.posterior.observe import FEATURES
+    from vfensemble.sweep.run import read_members
+
+    df = read_members(sweep)
+    ok = df["sustained"].to_numpy() & np.isfinite(df[list(FEATURES)].to_numpy()).all(axis=1)
+    sub = df[ok & (df["member"].to_numpy() % 20 == 0)]
+    f = sub[list(FEATURES)].to_numpy(dtype=np.float64)
+    q = sub[["Q_lr", "Q_ap"]].to_numpy(dtype=np.float64)
+    path = out / f"{name}.json"
+    meta = json.loads(path.read_text())
+    meta["temperature"] = 1.0
+    path.write_text(json.dumps(meta, indent=1) + "\n")
+    mix = load_estimator(str(out / f"{name}.npz")).mixture(f)
+    table = {}
+    for t in TEMPERATURES:
+        rng = np.random.default_rng(1)
+        cred = []
+        for s in range(0, len(f), 500):
+            m = Mixture(mix.weights[s:s + 500], mix.means[s:s + 500],
+                        mix.chol[s:s + 500] * t, mix.eps)
+            d = m.sample(2000, rng)
+            cred.append(credibility(m.log_density_q(d),
+                                    m.log_density_q(q[s:s + 500, None])[:, 0]))
+        c = np.concatenate(cred)
+        table[f"{t:g}"] = [float((c < a).mean()) for a in LEVELS]
+    best = min(TEMPERATURES, key=lambda t: max(abs(v - a) for v, a in
+                                               zip(table[f"{t:g}"], LEVELS, strict=True)))
+    meta.update({"temperature": best, "temperature_coverage_50_80_95": table,
+                 "temperature_rule": "the T that minimizes the largest |coverage - level| at "
+                                     "50/80/95 % on the validation members",
+                 "temperature_members": int(len(f))})
+    path.write_text(json.dumps(meta, indent=1) + "\n")
+    print(f"temperature {best:g}: coverage {table[f'{best:g}']}")
 
 
 def write_bank(sweep: Path, out: Path, name: str) -> None:

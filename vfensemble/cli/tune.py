@@ -21,6 +21,11 @@ class Method(StrEnum):
     both = "both"
 
 
+class RegionMethod(StrEnum):
+    posterior = "posterior"
+    profile = "profile"
+
+
 class Model(StrEnum):
     two_mass = "two-mass"
     two_mass_c_g = "two-mass-c-g"
@@ -131,6 +136,11 @@ def tune(
                                     "(Q_lr, Q_ap); the joint grid has (N + 1) // 2 per axis."),
     region_iterations: int = typer.Option(8, "--region-iterations", help="Levenberg-"
                                           "Marquardt iterations of the profiles."),
+    region_method: RegionMethod = typer.Option(
+        RegionMethod.posterior, "--region-method", help="posterior: the amortized posterior "
+        "of the plane under the shipped population prior (docs/posterior.md; seconds), with "
+        "the profile region only where its predictive check fails or the waveform is not "
+        "one it supports; profile: the prior-free profile-likelihood region (minutes)."),
     out: Path = typer.Option(None, "--out", help=OUT_HELP),
 ) -> None:
     """Tune a parameter set and the region of the asymmetry plane the waveform allows;
@@ -169,7 +179,16 @@ def tune(
         # Ctrl-C keeps the staged best set so far (params.toml), as it always did.
         with staged_outputs(final, OUTPUTS, keep_on_interrupt=True) as stage:
             init("cpu", None)
-            run(target, ps, spec, stage, shown=final)
+            answer = None
+            if region is not None and region_method is RegionMethod.posterior:
+                from dataclasses import replace
+
+                from ..posterior.report import posterior_answer
+
+                answer = posterior_answer(target, seed=seed)
+                if answer[1]["predictive_check"].get("passed"):
+                    spec = replace(spec, region=None)  # the posterior answers
+            run(target, ps, spec, stage, shown=final, answer=answer)
 
 
 def write_params(out: Path, ps, info: dict | None = None, name: str = "params.toml") -> Path:
@@ -196,9 +215,13 @@ def write_region(path: Path, reg) -> Path:
     return write_atomic(path, lambda p: pq.write_table(table, p))
 
 
-def run(target, ps, spec, out: Path, shown: Path | None = None) -> None:
+def run(target, ps, spec, out: Path, shown: Path | None = None,
+        answer: tuple | None = None) -> None:
     """Tune as `spec` (a TuneSpec) says and write the result files into `out`; the summary
-    names `shown` (the final folder when `out` is a staging folder)."""
+    names `shown` (the final folder when `out` is a staging folder). `answer`: the
+    posterior and its report block (`posterior.report.posterior_answer`), which lead
+    report.json, report.md and the summary; its draws are region.parquet when no profile
+    region was computed."""
     from ..io import write_json_atomic, write_text_atomic
     from ..recording.tuning import write_tuning
     from ..tuning.report import report_markdown
@@ -223,8 +246,19 @@ def run(target, ps, spec, out: Path, shown: Path | None = None) -> None:
         if res.region.parsimonious is not None:
             write_params(out, res.region.parsimonious, {"point": "parsimonious"},
                          name="parsimonious.toml")
-    write_json_atomic(out / "report.json", res.report)
-    md = report_markdown(res.report)
+    rep = res.report
+    if answer is not None:
+        from ..posterior.report import posterior_markdown, write_samples
+
+        post, block = answer
+        rep = {"posterior": block, **rep}  # the posterior leads the report
+        if post is not None and res.region is None:
+            write_samples(out / "region.parquet", post)
+    write_json_atomic(out / "report.json", rep)
+    md = report_markdown(rep)
+    if answer is not None:
+        head, _, rest = md.partition("\n\n")
+        md = f"{head}\n\n{posterior_markdown(rep['posterior'])}{rest}"
     write_text_atomic(out / "report.md", md)
     ev = res.final_eval
     if ev.aligned_exp is not None and ev.sustained[0]:
@@ -239,7 +273,7 @@ def run(target, ps, spec, out: Path, shown: Path | None = None) -> None:
                  fs_hz=target.fs_hz, channels=list(target.channels),
                  trajectory=res.trajectory, columns=layout(best.n).columns, report_md=md,
                  title=f"tune {target.source}", region=res.region)
-    echo(summary_text(res.report, shown or out))
+    echo(summary_text(rep, shown or out))
 
 
 def summary_text(rep: dict, out: Path) -> str:
@@ -248,6 +282,10 @@ def summary_text(rep: dict, out: Path) -> str:
     f = rep["final"]
     lines = [f"{rep['waveform']}: method {rep['method']}, {rep['members_evaluated']} members, "
              f"{rep['wall_s']:.1f} s" + (" (short clip)" if rep["short_clip"] else "")]
+    if "posterior" in rep:
+        from ..posterior.report import posterior_lines
+
+        lines += posterior_lines(rep["posterior"])
     lines += region_lines(rep)
     for s in rep["stages"]:
         lines.append(f"  {s['name']:<7} {s['members']:>6} members {s['wall_s']:7.1f} s  "
@@ -265,7 +303,9 @@ def summary_text(rep: dict, out: Path) -> str:
                  f"{_fmt(f.get('A_err_max_cm'), '.4f')} cm  tolerances "
                  f"{'met' if f['reached_tolerances'] else 'NOT met'}")
     lines.append("  best fit " + q if "asymmetry_region" in rep else "  " + q)
-    extra = ", parsimonious.toml, region.parquet" if "asymmetry_region" in rep else ""
+    extra = (", parsimonious.toml, region.parquet" if "asymmetry_region" in rep else
+             ", region.parquet (posterior draws)" if "regions" in rep.get("posterior", {})
+             else "")
     lines.append(f"wrote {out}/params.toml, report.json, report.md, tuning.rrd{extra}")
     return "\n".join(lines)
 

@@ -97,7 +97,11 @@ class Estimator:
             x = x @ w[f"W{i}"].T.astype(np.float64) + w[f"b{i}"]
             x = x / (1.0 + np.exp(-x))  # SiLU
         out = x @ w["Wout"].T.astype(np.float64) + w["bout"]
-        return heads(out, int(self.meta["components"]), self.eps)
+        mix = heads(out, int(self.meta["components"]), self.eps)
+        # The temperature chosen on the validation members (`meta["temperature_rule"]`):
+        # every component's spread × T.
+        t = float(self.meta.get("temperature", 1.0))
+        return Mixture(mix.weights, mix.means, mix.chol * t, mix.eps)
 
 
 def heads(out: np.ndarray, k: int, eps: float) -> Mixture:

@@ -109,3 +109,35 @@ def posterior_answer(target: Any, seed: int = 0) -> tuple[Posterior | None, dict
     block = posterior_block(post, predictive_check(frames, est, seed=seed))
     block["wall_s"] = time.perf_counter() - t0
     return post, block
+
+
+def read_posterior_folder(folder: Path, rep: dict[str, Any], option: str) -> dict[str, Any]:
+    """A tune folder answered by the posterior, in the form `tuning.region.read_tuned`
+    returns a profile region: its 95 % region (pieces as joint boxes), the posterior class
+    probabilities, the densest draw as the point, and the draws as `points` with `inside`
+    (in the 95 % HDR)."""
+    import pandas as pd
+
+    from ..errors import SpecError
+
+    block = rep["posterior"]
+    try:
+        points = pd.read_parquet(folder / "region.parquet")
+    except FileNotFoundError:
+        raise SpecError(f"{option} {folder}: no region.parquet beside report.json") from None
+    except Exception as exc:  # pyarrow's own errors: not a readable Parquet file
+        raise SpecError(f"{option} {folder / 'region.parquet'}: cannot be read "
+                        f"({type(exc).__name__})") from None
+    if "log_density" not in points.columns:
+        raise SpecError(f"{option} {folder / 'region.parquet'}: holds no posterior draws")
+    r = block["regions"]["0.95"]
+    ld = points["log_density"].to_numpy()
+    points = points.assign(inside=ld >= np.quantile(ld, 0.05))
+    best = points.iloc[int(np.argmax(ld))]
+    region = {"level": 0.95, "Q_lr": r["Q_lr"], "Q_ap": r["Q_ap"],
+              "pieces": [{"axis": "joint", **p} for p in r["pieces"]],
+              "method": block["method"]}
+    return {"folder": str(folder), "waveform": rep.get("waveform", ""), "region": region,
+            "class_probabilities": block["class_probabilities"],
+            "point": {"Q_lr": float(best["Q_lr"]), "Q_ap": float(best["Q_ap"]),
+                      "source": "the densest posterior draw"}, "points": points}

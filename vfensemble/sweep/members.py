@@ -125,8 +125,9 @@ def shard_members(spec: SweepSpec, index: int) -> tuple[Ensemble, np.ndarray, np
 
 
 #: The drawn values a prior sweep's shard keeps per member (`posterior.prior.Prior.sample`).
-PRIOR_COLUMNS = ("shape_subject", "fold_side", "fold_log_m", "fold_log_k", "grad_log_m", "grad_log_k",
-                 "seg_log_m", "seg_log_k", "Ps", "glottal_px", "noise_px", "start_ms")
+PRIOR_COLUMNS = ("shape_subject", "fold_side", "fold_log_m", "fold_log_k", "grad_log_m",
+                 "grad_log_k", "seg_log_m", "seg_log_k", "Ps", "glottal_px", "noise_px",
+                 "start_ms")
 
 
 def prior_members(spec: SweepSpec, index: int) -> tuple[Ensemble, np.ndarray, np.ndarray]:

@@ -474,7 +474,9 @@ def profile_region(target: Waveform, seeds: list[ParameterSet],
 
 def read_tuned(folder: str | Path, option: str = "--tuned") -> dict[str, Any]:
     """A tune folder's region: report.json's `asymmetry_region`, `class_probabilities`,
-    `point` and `waveform`, and region.parquet's grid points (`points`, a DataFrame).
+    `point` and `waveform`, and region.parquet's grid points (`points`, a DataFrame); of a
+    folder the posterior answered, its 95 % region and draws
+    (`posterior.report.read_posterior_folder`).
     A folder without a region (tuned with --no-region, or not a tune folder) is refused
     with one line naming it."""
     import pandas as pd
@@ -487,6 +489,11 @@ def read_tuned(folder: str | Path, option: str = "--tuned") -> dict[str, Any]:
         raise SpecError(f"{option} {folder}: no report.json (not a tune folder)") from None
     except (OSError, ValueError) as exc:
         raise SpecError(f"{option} {rep_path}: cannot be read ({exc})") from None
+    if (isinstance(rep, dict) and "asymmetry_region" not in rep
+            and "regions" in (rep.get("posterior") or {})):
+        from ..posterior.report import read_posterior_folder
+
+        return read_posterior_folder(folder, rep, option)  # the posterior answered
     if not isinstance(rep, dict) or "asymmetry_region" not in rep:
         raise SpecError(f"{option} {folder}: report.json has no asymmetry_region (tuned with "
                         "--no-region?)")
