@@ -37,3 +37,22 @@ def test_scalar_and_constant():
     assert isinstance(f0, float) and abs(f0 - 250.0) < 1e-4
     f0c, uncc = short_clip_f0(np.full(N, 3.0), FS)
     assert np.isnan(f0c) and np.isinf(uncc)
+
+
+def test_a_waveform_with_too_few_cycles_is_refused_naming_file_and_channel():
+    import pytest
+
+    from vfensemble.analysis.f0 import require_cycles
+    from vfensemble.errors import WaveformError
+    from vfensemble.waveform import Waveform
+
+    t = np.arange(N) / FS
+    chans = ["left_ventral", "left_medial", "left_dorsal", "right_ventral", "right_medial",
+             "right_dorsal"]
+    data = np.stack([glottal(t, 2.1 * FS / N, 0.3) * (1 + 0.1 * c) for c in range(6)], axis=1)
+    wf = Waveform(time_ms=1e3 * t, data=data, channels=chans, fs_hz=FS, units="cm",
+                  source="clip", path="clip.csv")
+    assert require_cycles(wf, 1.25) == pytest.approx(2.1, rel=0.02)
+    with pytest.raises(WaveformError, match=r"clip.csv: column right_dorsal, rows 1-30: "
+                                            r"fewer than 3 cycles"):
+        require_cycles(wf, 3.0)

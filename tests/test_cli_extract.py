@@ -156,21 +156,20 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, case):
 
 
 def test_a_failure_while_writing_leaves_nothing(tmp_path, monkeypatch):
+    """The recording is written last; when it fails, the files written before it (csv,
+    masks) are not left behind, in a folder made for the run nor in one that exists."""
     import vfensemble.recording.extraction as recording
-    from vfensemble.hsv import extract, write_extraction
-
-    ex = extract(BAGLS / "clip57.mp4")
 
     def broken(*args, **kwargs):
         raise OSError("disk full")
 
     monkeypatch.setattr(recording, "write_extraction_recording", broken)
-    with pytest.raises(OSError, match="disk full"):
-        write_extraction(ex, tmp_path, save_masks=True)
-    assert list(tmp_path.iterdir()) == []  # neither the csv files nor the staging folder
-    with pytest.raises(OSError, match="disk full"):
-        write_extraction(ex, tmp_path / "new")
+    (tmp_path / "old").mkdir()
+    for out in (tmp_path / "new", tmp_path / "old"):
+        res = run(BAGLS / "clip57.mp4", "--save-masks", "--out", out)
+        assert res.exit_code != 0 and "disk full" in res.stderr, res.output
     assert not (tmp_path / "new").exists()  # nor a folder made for the failed run
+    assert list((tmp_path / "old").iterdir()) == []  # neither the files nor a staging folder
 
 
 def test_help_runs_as_a_module():

@@ -126,7 +126,7 @@ def test_pixel_waveform_takes_the_scale_from_its_sidecar(bagls_wave, tmp_path):
     side = json.loads(wave.with_suffix(".json").read_text())
     side["calibration"] = {"cm_per_px": 0.004, "source": "--cm-per-px"}
     (tmp_path / "w.json").write_text(json.dumps(side))
-    px = read_waveform(tmp_path / "w.csv", min_cycles=1.0)
+    px = read_waveform(tmp_path / "w.csv")
     cm = load_target(tmp_path / "w.csv", None)
     assert px.units == "px" and cm.units == "cm"
     np.testing.assert_allclose(cm.data, px.data * 0.004)

@@ -535,6 +535,66 @@ BodyDamping = Literal["nominal", "printed"]
 ZETA_BODY = {"nominal": 0.2, "printed": 0.4}
 
 
+def factor_fields(df, *, collision: CollisionReading = "k",
+                  body_damping: BodyDamping = "nominal", aero: Aero = "global",
+                  where: str = "factors") -> tuple[ParameterSet, dict[str, np.ndarray]]:
+    """The reading of subjects.csv-style rows (docs/model.md §1, Appendix A): the nominal
+    base and the fields the rows set, each (N, *field shape) (`Ensemble.from_factors`
+    makes them an ensemble, `subject` one set).
+
+    Columns: m_{L,R}_{1..3}, k_*, kappa_s_*, kappa_{L,R}_{1..4} (factors on nominal,
+    shared by both layers), c (× nominal k of the layer, or × 3k), d_{L,R}_{lo,up}_{1..3}
+    (cm), zeta_open, zeta_closed, Ps (absolute). m_B, k_B, L, w nominal.
+
+    Raises:
+        ParameterError: An unknown reading, a missing column or a value that is not a
+            finite number (naming `where`, the row and the column).
+    """
+    if collision not in ("k", "3k"):
+        raise ParameterError(f"collision: expected 'k' or '3k', got {collision!r}")
+    if body_damping not in ZETA_BODY:
+        raise ParameterError(f"body_damping: expected one of {tuple(ZETA_BODY)}, "
+                             f"got {body_damping!r}")
+    nom = nominal(aero=aero)
+    n = 3
+    size = len(df)
+
+    def col(name: str) -> np.ndarray:
+        if name not in df.columns:
+            raise ParameterError(f"{where}: missing column {name!r}")
+        vals = df[name].to_numpy(dtype=np.float64)
+        bad = ~np.isfinite(vals)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ParameterError(f"{where}: row {df.index[i]!r} column {name!r} = "
+                                 f"{vals[i]!r} is not a finite number")
+        return vals
+
+    def per_fold_seg(prefix: str, count: int) -> np.ndarray:
+        return np.stack([np.stack([col(f"{prefix}_{f}_{i + 1}") for i in range(count)],
+                                  axis=-1) for f in FOLD_KEYS], axis=1)  # (N, 2, count)
+
+    mf = per_fold_seg("m", n)[:, :, None, :]
+    kf = per_fold_seg("k", n)[:, :, None, :]
+    k_nom_layer = np.array(NOMINAL_K)[None, None, :, None]
+    c_unit = k_nom_layer * (3.0 if collision == "3k" else 1.0)
+    d = np.stack([np.stack([np.stack([col(f"d_{f}_{lay}_{i + 1}") for i in range(n)],
+                                     axis=-1) for lay in ("lo", "up")], axis=1)
+                  for f in FOLD_KEYS], axis=1)
+    z_open = np.broadcast_to(col("zeta_open")[:, None, None, None], (size, 2, 2, n))
+    z_closed = np.broadcast_to(col("zeta_closed")[:, None, None, None], (size, 2, 2, n))
+    fields = dict(
+        m=nom.m[None] * mf, k=nom.k[None] * kf,
+        kappa_s=nom.kappa_s[None] * per_fold_seg("kappa_s", n),
+        kappa=nom.kappa[None] * per_fold_seg("kappa", n + 1)[:, :, None, :],
+        c=np.broadcast_to(col("c")[:, None, None, None] * c_unit, (size, 2, 2, n)),
+        d=d, zeta_open=z_open, zeta_closed=z_closed,
+        zeta_body=np.full((size, 2), ZETA_BODY[body_damping]),
+        Ps=col("Ps"),
+    )
+    return nom, fields
+
+
 def read_subjects(path: str | Path = SUBJECTS_CSV, errata: bool = True):
     """The Appendix A table as a DataFrame indexed by subject, errata applied by default."""
     from .io import read_csv
@@ -597,11 +657,14 @@ def subject(subject_id: str, *, errata: bool = True, collision: CollisionReading
             f"subject: unknown id {subject_id!r}; known: {', '.join(df.index)}")
     subject_id = known[str(subject_id).upper()]  # ids are case-insensitive (h1 = H1)
     row = df.loc[[subject_id]]
-    from .ensemble import Ensemble
-
-    ens = Ensemble.from_factors(row, collision=collision, body_damping=body_damping,
-                                aero=aero, where=f"{Path(path).name}:{subject_id}")
-    ps = ens.member(0).replace(name=subject_id)
+    where = f"{Path(path).name}:{subject_id}"
+    nom, fields = factor_fields(row, collision=collision, body_damping=body_damping,
+                                aero=aero, where=where)
+    try:
+        ps = nom.replace(name=subject_id, **{k: np.asarray(v[0], dtype=np.float64)
+                                             for k, v in fields.items()})
+    except ParameterError as exc:
+        raise ParameterError(f"{where}: {exc}") from None
     return ps.replace(meta={"subject": subject_id, "group": str(row["group"].iloc[0])
                             if "group" in row.columns else "", "errata": errata,
                             "collision": collision, "body_damping": body_damping})

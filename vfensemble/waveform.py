@@ -189,8 +189,7 @@ def _read_sidecar(path: Path) -> dict[str, Any]:
     return meta
 
 
-def read_waveform(path: str | Path, min_cycles: float = 2.0, *,
-                  constant_ok: bool = False) -> Waveform:
+def read_waveform(path: str | Path, *, constant_ok: bool = False) -> Waveform:
     """Read and validate a waveform file (`.csv` or `.parquet`, plus an optional `.json`
     sidecar beside it with `fs_hz`, `units` (cm, mm or px) and `source`).
 
@@ -199,13 +198,12 @@ def read_waveform(path: str | Path, min_cycles: float = 2.0, *,
     non-numeric, NaN or infinite values, non-monotonic or uneven time (relative tolerance
     1e-4 on the step), a sidecar `fs_hz` that disagrees with the time column, a constant
     signal (with `constant_ok`, only when every channel is constant: a real clip's edge may
-    not move), fewer than `min_cycles` cycles of the fundamental (short-clip f0 estimate of
-    the channel with the largest excursion), fewer than MIN_ROWS rows, a sample rate outside
-    FS_RANGE_HZ, an edge beyond EDGE_LIMIT, a sidecar `fs_hz` that is not a number.
+    not move), fewer than MIN_ROWS rows, a sample rate outside FS_RANGE_HZ, an edge beyond
+    EDGE_LIMIT, a sidecar `fs_hz` that is not a number. How many cycles the file holds is
+    the caller's question (`analysis.f0.require_cycles`): a format does not analyse.
 
     Args:
         path: A `.csv` or `.parquet` file with `time_ms` and the channel columns.
-        min_cycles: Fewest cycles of the fundamental a file must hold (0: no check).
         constant_ok: Accept constant channels as long as one channel moves.
 
     Returns:
@@ -288,7 +286,6 @@ def read_waveform(path: str | Path, min_cycles: float = 2.0, *,
         c = channels[int(flat[0])]
         value = float(data[0, flat[0]])
         raise _fail(path, f"column {c}, rows 1-{len(t)}: constant signal ({value:g})")
-    _check_cycles(path, data, channels, fs_hz, min_cycles)
     extra = {k: v for k, v in meta.items() if k not in ("fs_hz", "units", "source")}
     return Waveform(time_ms=t, data=data, channels=channels, fs_hz=fs_hz, units=units,
                     source=str(meta.get("source", str(path))), meta=extra, path=str(path))
@@ -296,22 +293,3 @@ def read_waveform(path: str | Path, min_cycles: float = 2.0, *,
 
 def _is_nan_literal(v: Any) -> bool:
     return isinstance(v, float) or (isinstance(v, str) and v.strip().lower() == "nan")
-
-
-def _check_cycles(path: Path, data: np.ndarray, channels: list[str], fs_hz: float,
-                  min_cycles: float) -> None:
-    """Fewer than `min_cycles` periods in the file: a WaveformError naming the channel."""
-    from .analysis.f0 import short_clip_f0
-
-    i = int(np.argmax(np.ptp(data, axis=0)))
-    x = data[:, i]
-    n = x.size
-    if n < 8:  # the f0 fit needs 8 samples
-        raise _fail(path, f"column time_ms, row {n}: only {n} rows (need 8)")
-    # The f0 fit needs only a few cycles: at most the first 512 samples keep it cheap.
-    f0, _ = short_clip_f0(x[: min(n, 512)], fs_hz, fmin_hz=min(50.0, 0.25 * fs_hz),
-                          fmax_hz=0.45 * fs_hz)
-    cycles = f0 * n / fs_hz if np.isfinite(f0) else 0.0
-    if cycles < min_cycles:
-        raise _fail(path, f"column {channels[i]}, rows 1-{n}: fewer than {min_cycles:g} cycles "
-                          f"(f0 ≈ {f0:.4g} Hz over {1e3 * n / fs_hz:.4g} ms)")

@@ -21,6 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import WaveformError
+from ..waveform import Waveform
+
 _COARSE_POINTS = 256
 _ZOOM_POINTS = 9
 _ZOOM_ROUNDS = 6
@@ -122,3 +125,29 @@ def short_clip_f0(x: np.ndarray, fs_hz: float, fmin_hz: float = 50.0,
     if lead == ():
         return float(f[0]), float(unc[0])
     return f.reshape(lead), unc.reshape(lead)
+
+
+def require_cycles(wf: Waveform, min_cycles: float) -> float:
+    """The number of cycles of `wf`'s fundamental (short-clip f0 of the channel with the
+    largest excursion, over at most its first 512 samples), at least `min_cycles`.
+
+    Raises:
+        WaveformError: Fewer than `min_cycles` cycles (naming the file, the channel and the
+            f0 found), or fewer than 8 samples (the f0 fit needs 8).
+    """
+    data, fs_hz = wf.data, wf.fs_hz
+    where = wf.path or wf.source
+    i = int(np.argmax(np.ptp(data, axis=0)))
+    x = data[:, i]
+    n = x.size
+    if n < 8:
+        raise WaveformError(f"{where}: column time_ms, row {n}: only {n} rows (need 8)")
+    # The f0 fit needs only a few cycles: at most the first 512 samples keep it cheap.
+    f0, _ = short_clip_f0(x[: min(n, 512)], fs_hz, fmin_hz=min(50.0, 0.25 * fs_hz),
+                          fmax_hz=0.45 * fs_hz)
+    cycles = float(f0 * n / fs_hz) if np.isfinite(f0) else 0.0
+    if cycles < min_cycles:
+        raise WaveformError(f"{where}: column {wf.channels[i]}, rows 1-{n}: fewer than "
+                            f"{min_cycles:g} cycles (f0 ≈ {f0:.4g} Hz over "
+                            f"{1e3 * n / fs_hz:.4g} ms)")
+    return cycles

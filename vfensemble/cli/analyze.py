@@ -43,6 +43,7 @@ def analyze(
     with guarded():
         import pandas as pd
 
+        from ..analysis.f0 import require_cycles
         from ..analysis.features import analyze as run_analysis
         from ..analysis.features import feature_rows, public, summary_line
         from ..io import staged_outputs, write_atomic, write_json_atomic
@@ -53,7 +54,8 @@ def analyze(
         with staged_outputs(out, OUTPUTS) as stage:
             # A real 30-frame clip holds 1.5-3 cycles (the short-clip path); below 1.25 the
             # short-clip fit itself is biased by more than 5 %.
-            wf = read_waveform(waveform, min_cycles=MIN_CYCLES, constant_ok=True)
+            wf = read_waveform(waveform, constant_ok=True)
+            require_cycles(wf, MIN_CYCLES)
             feats = run_analysis(wf, window_ms=window_ms, n_fft=fft_points,
                                  window=window.value)
             header, rows = feature_rows(feats)

@@ -93,6 +93,7 @@ def extract(
         from ..hsv import extract as run_extract
         from ..hsv import write_extraction
         from ..io import staged_outputs
+        from ..recording.extraction import record_extraction
 
         out_dir = default_out(out, "extract", video.stem)
         with staged_outputs(out_dir, OUTPUTS) as stage:
@@ -101,8 +102,9 @@ def extract(
                                  glottal_length_cm=glottal_length_cm,
                                  axis_mode=axis_mode.value, fractions=fractions,
                                  segmenter=segmenter.value, model=model)
-            written = [out_dir / p.name
-                       for p in write_extraction(result, stage, save_masks=save_masks)]
+            files = write_extraction(result, stage, save_masks=save_masks)
+            files.append(record_extraction(stage / "extraction.rrd", result))
+            written = [out_dir / p.name for p in files]
         o = result.meta["orientation"]
         echo(f"{len(result.masks)} frames at {result.waveform.fs_hz:g} Hz, "
              f"{result.meta['open_frames']} open; anterior {o['anterior']}, left fold "

@@ -32,11 +32,12 @@ class Model(StrEnum):
 def load_target(path: Path, cm_per_px: float | None):
     """The waveform in cm: px through `cm_per_px` (else the scale its sidecar states, as
     `extract --cm-per-px/--glottal-length-cm` writes it), mm divided by 10."""
+    from ..analysis.f0 import require_cycles
     from ..errors import SpecError
     from ..waveform import read_waveform
 
-    # BAGLS clips hold 1.5-3 cycles: accept a clip of at least one.
-    wf = read_waveform(path, min_cycles=1.0)
+    wf = read_waveform(path)
+    require_cycles(wf, 1.0)  # BAGLS clips hold 1.5-3 cycles: accept a clip of at least one
     if wf.units == "px":
         calibration = wf.meta.get("calibration")
         stated = calibration.get("cm_per_px") if isinstance(calibration, dict) else None

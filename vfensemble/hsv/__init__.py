@@ -1,6 +1,7 @@
 """High-speed video of the glottis to displacement waveforms (docs/model.md §2).
 
-`extract(...)` is the entry point; `write_extraction(...)` writes its outputs all or nothing.
+`extract(...)` is the entry point; `write_extraction(...)` writes its files (the CLI
+stages them; the recording is `recording.extraction.record_extraction`'s).
 """
 
 from .axis import Axis as Axis

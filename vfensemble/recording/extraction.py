@@ -21,6 +21,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from ..hsv.extract import Extraction
 from ._core import LEFT_RGB, RIGHT_RGB, recording_file, send_markdown, send_series
 
 GLOTTIS_RGBA = (0, 158, 115, 110)  # translucent, so the frame shows through the overlay
@@ -120,3 +121,52 @@ def write_extraction_recording(path: str | Path, *, time_ms: np.ndarray, frames:
         send_series(rec, "waveforms/area", time_ms, area, [f"glottal area ({area_units})"])
         send_markdown(rec, "summary", summary_md)
     return path
+
+
+def record_extraction(path: str | Path, ex: Extraction) -> Path:
+    """extraction.rrd of an extraction (`hsv.extract`), written atomically."""
+    return write_extraction_recording(path, **_recording_args(ex))
+
+
+def summary_markdown(ex: Extraction) -> str:
+    """What was assumed, for the recording's text panel."""
+    m = ex.meta
+    o, c, a = m["orientation"], m["calibration"], m["axis"]
+    lines = [
+        f"# Extraction of `{ex.waveform.source}`",
+        "",
+        f"- capture rate: {ex.waveform.fs_hz:g} Hz (from {m['capture_rate_source']})",
+        f"- frames: {m['frames']} of {m['frame_size_hw'][0]}x{m['frame_size_hw'][1]} px, "
+        f"{m['open_frames']} with an open glottis",
+        f"- segmentation: {m['segmentation']}",
+        f"- axis: {a['method']}, mode `{a['mode']}` ({a['mode_meaning']})",
+        f"- anterior end towards image {o['anterior']} ({o['anterior_rule']}); "
+        f"patient's left fold on the {o['left_fold']} side",
+        f"- {o['sign']}; units {ex.waveform.units} (calibration: {c['source']})",
+        f"- probes at {', '.join(f'{100 * f:g}%' for f in ex.fractions)} of the glottal length "
+        f"from the anterior end ({', '.join(m['probe_names'])})",
+        f"- {m['closure']}",
+    ]
+    return "\n".join(lines)
+
+
+def _recording_args(ex: Extraction) -> dict:
+    """`write_extraction_recording`'s arrays of an extraction."""
+    peak = float(ex.frames.max()) if ex.frames.size else 0.0
+    scale = 255.0 / peak if peak > 255.0 else 1.0  # 16-bit or float frames shown as 8-bit
+    grey = np.clip(ex.frames * scale, 0, 255).astype(np.uint8)
+    return {
+        "time_ms": ex.waveform.time_ms,
+        "frames": grey,
+        "masks": ex.masks,
+        "contours": ex.contours(),
+        "axis_ends": np.stack([np.stack([a.anterior, a.posterior]) for a in ex.axes]),
+        "probes": ex.probe_points(),
+        "probe_names": ex.meta["probe_names"],
+        "channels": ex.waveform.channels,
+        "data": ex.waveform.data,
+        "units": ex.waveform.units,
+        "area": ex.area,
+        "area_units": ex.area_units,
+        "summary_md": summary_markdown(ex),
+    }

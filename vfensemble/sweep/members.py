@@ -16,8 +16,9 @@ import numpy as np
 
 from ..ensemble import Ensemble
 from ..errors import ParameterError, SpecError
-from ..params import FIELD_NAMES, parse_key
-from .spec import AP_KEYS, Q_KEYS, Axis, SweepSpec
+from ..params import FIELD_NAMES
+from .axis import apply_axes
+from .spec import SweepSpec
 
 
 def axis_points(spec: SweepSpec, start: int, stop: int) -> np.ndarray:
@@ -51,52 +52,6 @@ def _lhs(d: int, members: int, seed: int) -> np.ndarray:
     u = qmc.LatinHypercube(d, rng=seed).random(members)
     u.setflags(write=False)
     return u
-
-
-def apply_axes(values: dict[str, np.ndarray], axes: tuple[Axis, ...] | list[Axis],
-               points: np.ndarray, n: int) -> None:
-    """Apply axis values `points` (N, len(axes)) in place to per-field arrays (N, *shape)."""
-    for a, axis in enumerate(axes):
-        v = np.asarray(points[:, a], dtype=np.float64)
-        if axis.mode == "q":
-            _apply_q(values, Q_KEYS[axis.key], v)
-        elif axis.mode == "ap":
-            _apply_ap(values, AP_KEYS[axis.key], axis.fields, v, n)
-        else:
-            name, idx = parse_key(axis.key, n, axis.name)
-            sel = (slice(None),) + idx
-            target = values[name][sel]
-            col = v.reshape((-1,) + (1,) * (np.ndim(target) - 1))
-            if axis.mode == "factor":
-                values[name][sel] = target * col
-            else:
-                values[name][sel] = np.broadcast_to(col, np.shape(target))
-
-
-def _apply_q(values: dict[str, np.ndarray], fold: int, q: np.ndarray) -> None:
-    """Thesis eq. 2.18 on one fold, vectorized `params.apply_q`: masses / Q, every
-    stiffness × Q, damping ratios kept (so b = 2ζ√(mk) is unchanged)."""
-    q3 = q[:, None, None]
-    values["m"][:, fold] /= q3
-    for name in ("k", "c", "kappa"):
-        values[name][:, fold] *= q3
-    values["kappa_s"][:, fold] *= q[:, None]
-    values["m_body"][:, fold] /= q
-    values["k_body"][:, fold] *= q
-
-
-def _apply_ap(values: dict[str, np.ndarray], folds: tuple[int, ...], fields: tuple[str, ...],
-              g: np.ndarray, n: int) -> None:
-    """Anterior/posterior gradient: segment i × g^(i/(n-1) - 1/2), dorsal/ventral = g
-    (docs/model.md §5: Q^m_ap = Q^k_ap = max(g, 1/g) on a symmetric base)."""
-    expo = np.arange(n) / (n - 1) - 0.5
-    fac = g[:, None] ** expo[None, :]  # (N, n)
-    for name in fields:
-        for f in folds:
-            if values[name].ndim == 4:  # (N, fold, layer, segment)
-                values[name][:, f] *= fac[:, None, :]
-            else:  # (N, fold, segment)
-                values[name][:, f] *= fac
 
 
 def shard_members(spec: SweepSpec, index: int) -> tuple[Ensemble, np.ndarray, np.ndarray]:

@@ -64,11 +64,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, SpecError
-from ..params import FIELD_NAMES, FIELDS, ParameterSet, parse_key, resolve_base
+from ..params import FIELD_NAMES, FIELDS, ParameterSet, parse_key, resolve_base, validate_values
+from .axis import AP_KEYS, Q_KEYS, Axis, apply_axes
 
 SAMPLINGS = ("grid", "sobol", "lhs", "prior")
-Q_KEYS = {"Q_L": 0, "Q_R": 1}
-AP_KEYS = {"ap": (0, 1), "ap_L": (0,), "ap_R": (1,)}
 # Fields the anterior/posterior gradient may scale: per-segment, positive or non-negative.
 AP_FIELDS = ("m", "k", "c", "kappa_s")
 TOP_KEYS = {"name", "base", "body", "aero", "duration_ms", "dt_ms", "fs_hz", "tail_ms",
@@ -79,64 +78,6 @@ MAX_MEMBERS = 10**9
 # Allowed Q (eq. 2.18) and anterior/posterior gradient g: f0 scales about as Q, so 0.1..10
 # spans 18 Hz..1.8 kHz from the nominal 180 Hz, every voice and far beyond.
 SCALE_RANGE = (0.1, 10.0)
-
-
-@dataclass(frozen=True)
-class Axis:
-    """One swept quantity: `key` (a parameter key or Q_R/Q_L/ap...), its values or range."""
-
-    key: str
-    name: str
-    mode: str = "factor"  # factor | absolute | q | ap
-    lo: float | None = None
-    hi: float | None = None
-    count: int | None = None
-    values: tuple[float, ...] | None = None
-    spacing: str = "linear"
-    fields: tuple[str, ...] = ()
-
-    @property
-    def size(self) -> int:
-        """Number of grid values (explicit values, or count), known without building them."""
-        return len(self.values) if self.values is not None else int(self.count)
-
-    def grid_value_at(self, i: np.ndarray) -> np.ndarray:
-        """Grid values number `i` (0..size-1) alone: a shard of a huge axis never builds
-        the whole axis. Linear: lo + i (hi - lo)/(count - 1); log: lo (hi/lo)^(i/(count - 1));
-        both end exactly on hi."""
-        i = np.asarray(i, dtype=np.int64)
-        if self.values is not None:
-            return np.asarray(self.values, dtype=np.float64)[i]
-        if self.count == 1:
-            return np.full(i.shape, float(self.lo))
-        frac = i / (self.count - 1)
-        if self.spacing == "log":
-            v = self.lo * (self.hi / self.lo) ** frac
-        else:
-            v = self.lo + i * ((self.hi - self.lo) / (self.count - 1))
-        return np.where(i == self.count - 1, float(self.hi), v)
-
-    def grid_values(self) -> np.ndarray:
-        """The values of a grid axis (explicit values, or count points in [lo, hi])."""
-        return self.grid_value_at(np.arange(self.size))
-
-    def from_unit(self, u: np.ndarray) -> np.ndarray:
-        """Map quasi-random points u in [0, 1) onto the axis (a value list: pick one)."""
-        u = np.asarray(u, dtype=np.float64)
-        if self.values is not None:
-            vals = np.asarray(self.values, dtype=np.float64)
-            return vals[np.minimum((u * len(vals)).astype(np.int64), len(vals) - 1)]
-        if self.spacing == "log":
-            return self.lo * (self.hi / self.lo) ** u
-        return self.lo + u * (self.hi - self.lo)
-
-    def extremes(self, sampling: str) -> np.ndarray:
-        """[min, max] of the axis values (lo and hi of a range: both spacings are monotone)."""
-        if self.values is not None:
-            return np.array([min(self.values), max(self.values)])
-        if sampling == "grid" and self.count == 1:
-            return np.array([self.lo, self.lo])
-        return np.array([self.lo, self.hi])
 
 
 @dataclass(frozen=True)
@@ -515,8 +456,6 @@ def _map_table(raw: Any, names: list[str], where: str) -> tuple[tuple[str, ...],
 def _check_bounds(base: ParameterSet, axes: tuple[Axis, ...], sampling: str,
                   where: str) -> None:
     """Each axis alone at its extreme values must give a valid set (e.g. masses > 0)."""
-    from .members import apply_axes
-
     for axis in axes:
         ext = axis.extremes(sampling)
         if axis.mode in ("q", "ap") and np.any(ext <= 0):
@@ -532,8 +471,6 @@ def _check_bounds(base: ParameterSet, axes: tuple[Axis, ...], sampling: str,
                   for k in FIELD_NAMES}
         apply_axes(values, (axis,), ext[:, None], base.n)
         try:
-            from ..params import validate_values
-
             validate_values(values, base.n, "")
         except ParameterError as exc:
             msg = str(exc).split(": ", 1)[-1]
