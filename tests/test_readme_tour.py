@@ -1,25 +1,35 @@
-"""The tour (docs/tour.md) is true: every `$ vfensemble ...` command it shows runs on the
-shipped data and prints the lines the tour shows.
+"""The tour (docs/tour.md, `TOUR`) is true on any machine: every `$ vfensemble ...` command
+it shows runs on the shipped data, exits as shown, and prints the kinds of line the tour
+shows, with numbers within a stated tolerance; not one machine's last digits.
 
 A tour block is a fenced code block whose first line starts with `$ `. Each command's shown
 output must appear in what it prints, in order: consecutive lines stay consecutive, a line
-`...` stands for any number of lines. Two lines match when they have the same words and the
-same numbers to the README's printed precision (one unit of the last shown digit, or 0.5 %
-for counts of chaotic members that another CPU's rounding can move); wall times (`2.2 s`,
-`229 members/s`) are not compared. A region (`Region at level ...`) comes from a profile
-search whose few tour iterations amplify the last bits in which CPUs differ (an AVX-512
-machine prints other pieces than the README's, their ends hundredths to tenths apart), so in
-a command that prints one, its lines are compared by kind (`REGION_LINES`), not by numbers or
-class order, and each factor's pieces as one group, whatever their number.
+`...` stands for any number of lines. What holds on any machine:
+
+- the exit code: 2 for a refusal (a shown `error:` line), else 0;
+- the kind of every line: its words, every number masked (`_numbers`);
+- its numbers, where rounding alone separates machines (the kernels are deterministic;
+  another CPU moves their last bits, Taichi facts in STYLE.md): within one unit of the last
+  shown digit or 0.5 % (`_close`; 0.5 % also covers counts of chaotic members that such a
+  bit moves from one regime to another); wall times (`2.2 s`, `229 members/s`) not at all;
+- a region (`Region at level ...`), where floating point decides more than the last digit:
+  its profile search runs so few tour iterations that the last bits in which CPUs differ
+  change its pieces (an AVX-512 machine prints other pieces, their ends hundredths to
+  tenths apart). Its lines are compared by kind (`REGION_LINES`), each factor's pieces as
+  one group whatever their number, and by what must hold wherever it runs
+  (`region_holds`): the region covers the twin's true (Q_lr, Q_ap) (its sidecar's), and
+  the class the probabilities put first is the shown one.
+
 Commands run in order in one temporary folder that sees the repository's `datasets/` and
 `vfensemble/`; their outputs go under `recordings/` there, never into the repository.
 
-`python tests/test_readme_tour.py --write` runs the tour and rewrites the README's shown
+`python tests/test_readme_tour.py --write` runs the tour and rewrites the tour's shown
 lines from the real output (each shown line is replaced by the printed line it matches).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shlex
@@ -31,8 +41,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-# The tour lives in docs/tour.md (the README links to it); every "README" below means that page.
-README = ROOT / "docs" / "tour.md"
+# The page that holds the tour (the README links to it); read only through this name.
+TOUR = ROOT / "docs" / "tour.md"
 NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 # Wall times and rates vary from run to run and machine to machine.
 TIMING = re.compile(r"[-+]?\d+(?:\.\d+)?(?=\s?(?:s\b|members/s|frames/s))")
@@ -42,11 +52,11 @@ TIMING = re.compile(r"[-+]?\d+(?:\.\d+)?(?=\s?(?:s\b|members/s|frames/s))")
 class Step:
     command: str
     shown: list[str]  # expected lines, "..." for a gap
-    line_numbers: list[int]  # README line of each shown line (0-based)
+    line_numbers: list[int]  # tour line of each shown line (0-based)
 
 
 def tour_steps(text: str) -> list[Step]:
-    """The `$ vfensemble ...` commands of the README's tour blocks with their shown lines."""
+    """The `$ vfensemble ...` commands of the tour blocks with their shown lines."""
     steps: list[Step] = []
     lines = text.splitlines()
     i = 0
@@ -153,6 +163,50 @@ def collapse_pieces(lines: list[str]) -> list[str]:
     return out
 
 
+def _interval(line: str, axis: str) -> list[float] | None:
+    m = re.search(rf"\b{axis} \[([-+\d.eE]+), ([-+\d.eE]+)\]", line)
+    return [float(m.group(1)), float(m.group(2))] if m else None
+
+
+def _first_class(line: str) -> str | None:
+    m = re.search(r"(?:^|: )\s*(healthy|nodule|paralysis|polyp) [\d.]+", line)
+    return m.group(1) if m else None
+
+
+def region_holds(shown: list[str], printed: list[str], truth: dict | None) -> str | None:
+    """What a printed region must show on any machine (module docstring), or the first
+    thing it fails: its hull line (`Q_lr [a, b], Q_ap [c, d]`) covers `truth`'s Q_lr and
+    Q_ap (a twin's sidecar; None: no truth known), and each probabilities line puts the
+    shown line's first class first."""
+    if truth is not None:
+        hull = next((ln for ln in printed if _interval(ln, "Q_lr") and _interval(ln, "Q_ap")
+                     and region_kind(ln) in ("0", "5")), None)
+        if hull is None:
+            return "no line with the region's Q_lr and Q_ap hull"
+        for axis in ("Q_lr", "Q_ap"):
+            lo, hi = _interval(hull, axis)
+            if not lo <= truth[axis] <= hi:
+                return f"{hull.strip()}: {axis} does not cover the truth {truth[axis]:g}"
+    for kind in ("2", "6"):  # the class probabilities, in the tune's and classify's words
+        want = [_first_class(ln) for ln in shown if region_kind(ln) == kind]
+        got = [_first_class(ln) for ln in printed if region_kind(ln) == kind]
+        if want and want[:1] != got[:1]:
+            return f"class probabilities put {got[:1]} first, the tour shows {want[:1]}"
+    return None
+
+
+def truth_of(command: str) -> dict | None:
+    """The true (Q_lr, Q_ap) of a tuned twin: its sidecar's, for a `vfensemble tune` of a
+    waveform whose sidecar states them (the calibration twins); else None."""
+    argv = shlex.split(command, comments=True)
+    if argv[:2] != ["vfensemble", "tune"]:
+        return None
+    side = ROOT / Path(argv[2]).with_suffix(".json")
+    meta = json.loads(side.read_text()) if side.exists() else {}
+    return {k: float(meta[k]) for k in ("Q_lr", "Q_ap")} if {"Q_lr", "Q_ap"} <= set(meta) \
+        else None
+
+
 def region_lines_match(shown: str, printed: str) -> bool:
     """`lines_match`, except that a region's lines match by kind."""
     kind = region_kind(shown)
@@ -191,10 +245,10 @@ def _link_repository(cwd: Path) -> None:
 def tour(tmp_path_factory):
     cwd = tmp_path_factory.mktemp("tour")
     _link_repository(cwd)
-    return [run_step(step.command, cwd) for step in tour_steps(README.read_text())]
+    return [run_step(step.command, cwd) for step in tour_steps(TOUR.read_text())]
 
 
-STEPS = tour_steps(README.read_text())
+STEPS = tour_steps(TOUR.read_text())
 
 
 def test_the_readme_has_a_tour():
@@ -226,6 +280,24 @@ def test_region_lines_match_by_kind_and_other_lines_by_number():
     no_ap_piece = [line for line in other_cpu if "piece (Q_ap)" not in line]
     assert isinstance(match(collapse_pieces(shown), collapse_pieces(no_ap_piece),
                             region_lines_match), str)
+    # What must hold on any machine: both machines' regions cover the twin's truth
+    # (C_paralysis_1: Q_lr 1.320, Q_ap 1.078) and put paralysis first.
+    truth = {"Q_lr": 1.320, "Q_ap": 1.078}
+    assert region_holds(shown, shown, truth) is None
+    assert region_holds(shown, other_cpu, truth) is None
+    missed = [other_cpu[0].replace("Q_ap [1.060,", "Q_ap [1.100,")] + other_cpu[1:]
+    assert "does not cover the truth 1.078" in region_holds(shown, missed, truth)
+    healthy_first = other_cpu[:4] + ["  healthy 0.706, paralysis 0.136, polyp 0.087, "
+                                     "nodule 0.071"] + other_cpu[5:]
+    assert "first" in region_holds(shown, healthy_first, truth)
+
+
+def test_a_tuned_twin_has_its_truth_and_other_commands_none():
+    tune = next(s.command for s in STEPS if REGION.search("\n".join(s.shown))
+                and s.command.startswith("vfensemble tune"))
+    assert truth_of(tune) == {"Q_lr": pytest.approx(1.320, abs=1e-3),
+                              "Q_ap": pytest.approx(1.078, abs=1e-3)}
+    assert truth_of("vfensemble classify --tuned recordings/c-region") is None
 
 
 @pytest.mark.parametrize("index", range(len(STEPS)), ids=[s.command for s in STEPS])
@@ -233,22 +305,26 @@ def test_tour_command_prints_what_the_readme_shows(tour, index):
     step = STEPS[index]
     code, printed, stderr = tour[index]
     assert code == expected_exit(step), f"{step.command}: exit {code}\n{stderr}"
-    if any(REGION.search(line) for line in printed):
+    region = any(REGION.search(line) for line in printed)
+    if region:
         got = match(collapse_pieces(step.shown), collapse_pieces(printed), region_lines_match)
     else:
         got = match(step.shown, printed)
     assert not isinstance(got, str), (
-        f"README line not printed by `{step.command}`:\n  {got}\nprinted:\n"
+        f"tour line not printed by `{step.command}`:\n  {got}\nprinted:\n"
         + "\n".join(printed))
+    if region:
+        why = region_holds(step.shown, printed, truth_of(step.command))
+        assert why is None, f"`{step.command}`: {why}\nprinted:\n" + "\n".join(printed)
 
 
 def write_readme() -> None:
-    """Rewrite the README's shown lines from a real run of the tour: each shown line by the
+    """Rewrite the tour's shown lines from a real run of the tour: each shown line by the
     printed line with the same words; a block whose lines no longer match (lines added or
     removed) and that shows no `...` is replaced by the whole printed output."""
     import tempfile
 
-    text = README.read_text()
+    text = TOUR.read_text()
     lines = text.splitlines()
     edits: list[tuple[int, int, list[str]]] = []  # (first, last + 1, new lines)
     with tempfile.TemporaryDirectory() as tmp:
@@ -265,11 +341,11 @@ def write_readme() -> None:
             elif "..." not in step.shown and step.line_numbers:
                 edits.append((step.line_numbers[0], step.line_numbers[-1] + 1, printed))
             else:
-                print(f"{step.command}: no printed line matches {got!r}; edit the README by "
+                print(f"{step.command}: no printed line matches {got!r}; edit the tour by "
                       "hand. Printed:\n" + "\n".join(printed), file=sys.stderr)
     for first, end, new in sorted(edits, reverse=True):
         lines[first:end] = new
-    README.write_text("\n".join(lines) + "\n")
+    TOUR.write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
