@@ -87,7 +87,6 @@ def base_frame():
      "column time_ms, row 21: uneven time step"),
     (lambda df: df.assign(**{c: 0.25 for c in channel_names(3)}),
      "column left_ventral, rows 1-560: constant"),
-    (lambda df: df.iloc[:9], "fewer than 1.25 cycles"),
     (lambda df: df.iloc[:6], "column time_ms, row 6: only 6 rows (need at least 8)"),
 ])
 def test_invalid_waveforms_exit_2(tmp_path, mutate, expect):
@@ -223,3 +222,71 @@ def test_real_clips_extract_then_analyze(bagls_waveforms, tmp_path):
                                  "100", "--out", str(tmp_path / "x")], env=ENV)
     assert r.exit_code == 2 and str(bagls_waveforms["clip0"]) in r.stderr
     assert "clip0.mp4" not in r.stderr
+
+
+def _analyse(tmp_path, wf):
+    write_waveform(wf, tmp_path, "clip")
+    r = CliRunner().invoke(app, ["analyze", str(tmp_path / "clip.csv"), "--out",
+                                 str(tmp_path / "o")], env=ENV)
+    assert r.exit_code == 0, r.output
+    return r, json.loads((tmp_path / "o" / "features.json").read_text())
+
+
+def test_too_few_rows_for_a_cycle_give_f0_unavailable_not_a_refusal(tmp_path):
+    """9 samples at 2000 Hz of a 191.5 Hz waveform (0.86 cycles): analysed, not refused.
+    The fit of so short a clip lands near one cycle (255 Hz: 1.15): f0 is then given with
+    the flag that fewer than 1.25 cycles may bias it; 12 samples of 60 Hz (0.36 cycles at
+    2000 Hz) give none, with the bound the clip sets."""
+    r, feats = _analyse(tmp_path, make_wave(n=9))
+    assert any(f.startswith("f0: the clip holds 1.1") and "fewer than 1.25" in f
+               for f in feats["flags"]), feats["flags"]
+    t = np.arange(12) / FS
+    e = 0.05 * np.maximum(0.0, np.sin(2 * np.pi * 60.0 * t + 0.3))
+    wf = Waveform(time_ms=t * 1e3, data=np.stack([-e] * 3 + [e] * 3, axis=1),
+                  channels=channel_names(3), fs_hz=FS, source="synthetic")
+    r, feats = _analyse(tmp_path / "b", wf)
+    assert feats["f0_hz"] is None
+    reason = feats["unavailable"]["f0_hz"]
+    assert "less than one cycle" in reason and "below about 166.7 Hz" in reason
+    assert "f0 unavailable" in r.stdout
+
+
+def test_one_channel_without_enough_cycles_is_unavailable_not_the_clip(tmp_path):
+    """One edge moving at 60 Hz (0.45 cycles in 7.5 ms) while the others give 280 Hz: that
+    channel's f0 is null with its reason, the clip and the other channels are analysed."""
+    wf = short_clip()
+    slow = 3.0 * np.sin(2 * np.pi * 60.0 * wf.time_ms * 1e-3)
+    wf.data[:, 3] = 0.6 * wf.data[:, 4] + slow  # right_ventral
+    r, feats = _analyse(tmp_path, wf)
+    assert feats["f0_hz"] == pytest.approx(280.0, rel=0.03)
+    assert feats["channels"]["right_medial"]["f0_hz"] == pytest.approx(280.0, rel=0.02)
+    rv = feats["channels"]["right_ventral"]
+    status = feats["agreement"]["channels"]["right_ventral"]["status"]
+    assert rv["f0_hz"] is None and status in ("disagrees", "half", "too short")
+    assert feats["unavailable"]["right_ventral.f0_hz"]
+
+
+def test_a_channel_at_double_the_gap_f0_is_flagged(tmp_path):
+    """A dorsal edge at 560 Hz in a 280 Hz clip: flagged as double, its f0 null in the
+    table; a left/right medial pair 8 % apart is flagged as such."""
+    wf = short_clip()
+    t = wf.time_ms * 1e-3
+    wf.data[:, 5] = 2.0 * np.maximum(0.0, np.sin(2 * np.pi * 560.0 * t)) + 0.5  # right_dorsal
+    r, feats = _analyse(tmp_path, wf)
+    agreement = feats["agreement"]
+    assert agreement["channels"]["right_dorsal"]["status"] == "double"
+    assert feats["channels"]["right_dorsal"]["f0_hz"] is None
+    assert any(f.startswith("right_dorsal: f0 ") and "double the glottal gap's" in f
+               for f in feats["flags"])
+    assert "flag: right_dorsal" in r.stdout
+    assert agreement["medial_left_right"]["agrees"]
+
+    wf = short_clip()
+    th = 2 * np.pi * 280.0 * 1.08 * t + 1.0
+    wf.data[:, 1] = -8.0 * np.maximum(0.0, np.sin(th) - 0.2)  # left_medial 8 % faster
+    r, feats = _analyse(tmp_path / "b", wf)
+    medial = feats["agreement"]["medial_left_right"]
+    if medial is not None:  # both still within 5 % of the gap: the pair is flagged
+        assert not medial["agrees"] and any(f.startswith("medial: ") for f in feats["flags"])
+    else:  # one of them is 5 % off the gap itself: flagged on its own
+        assert any(f.startswith(("left_medial", "right_medial")) for f in feats["flags"])

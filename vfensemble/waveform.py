@@ -171,7 +171,7 @@ def read_waveform(path: str | Path, min_cycles: float = 2.0, *,
     1e-4 on the step), a sidecar `fs_hz` that disagrees with the time column, a constant
     signal (with `constant_ok`, only when every channel is constant: a real clip's edge may
     not move), fewer than `min_cycles` cycles of the fundamental (short-clip f0 estimate of
-    the channel with the largest excursion), fewer than MIN_ROWS rows, a sample rate outside
+    the total glottal gap; 0 skips the check), fewer than MIN_ROWS rows, a sample rate outside
     FS_RANGE_HZ, an edge beyond EDGE_LIMIT, a sidecar `fs_hz` that is not a number.
     """
     import pandas as pd
@@ -260,18 +260,25 @@ def _is_nan_literal(v: Any) -> bool:
 
 def _check_cycles(path: Path, data: np.ndarray, channels: list[str], fs_hz: float,
                   min_cycles: float) -> None:
-    """Fewer than `min_cycles` periods in the file: a WaveformError naming the channel."""
+    """Fewer than `min_cycles` periods of the total glottal gap (right edges minus left
+    edges, the signal the clip's f0 is measured on) in the file: a WaveformError naming the
+    file's rows. One edge that barely moves or is mis-segmented does not decide it."""
     from .analysis.f0 import short_clip_f0
 
-    i = int(np.argmax(np.ptp(data, axis=0)))
-    x = data[:, i]
-    n = x.size
+    n = data.shape[0]
     if n < 8:  # the f0 fit needs 8 samples
         raise _fail(path, f"column time_ms, row {n}: only {n} rows (need 8)")
+    if min_cycles <= 0:
+        return
+    half = len(channels) // 2
+    x = data[:, half:].sum(axis=1) - data[:, :half].sum(axis=1)
+    if np.ptp(x) <= 1e-12 * max(float(np.abs(x).max()), 1e-300):
+        x = data[:, int(np.argmax(np.ptp(data, axis=0)))]  # a gap held constant: one edge
     # The f0 fit needs only a few cycles: at most the first 512 samples keep it cheap.
     f0, _ = short_clip_f0(x[: min(n, 512)], fs_hz, fmin_hz=min(50.0, 0.25 * fs_hz),
                           fmax_hz=0.45 * fs_hz)
     cycles = f0 * n / fs_hz if np.isfinite(f0) else 0.0
     if cycles < min_cycles:
-        raise _fail(path, f"column {channels[i]}, rows 1-{n}: fewer than {min_cycles:g} cycles "
-                          f"(f0 ≈ {f0:.4g} Hz over {1e3 * n / fs_hz:.4g} ms)")
+        raise _fail(path, f"rows 1-{n}: the total glottal gap holds fewer than {min_cycles:g} "
+                          f"cycles ({cycles:.2f} of f0 ≈ {f0:.4g} Hz over "
+                          f"{1e3 * n / fs_hz:.4g} ms)")

@@ -21,6 +21,20 @@ ratio, the regime (it needs `regimes.MIN_CYCLES` cycles), the noise floor (it ne
 `NOISE_MIN_SAMPLES` samples), and the cycle metrics when the clip holds no complete cycle.
 A constant channel (an edge that does not move, or one the segmentation held on the glottal
 axis) has no f0: its values are null with that reason.
+
+How many cycles a short clip holds decides what its f0 can be (a 30-frame clip of a low
+voice may hold less than one): counted on the total glottal gap, a clip of fewer than
+`ONE_CYCLE` (1) cycle has no f0 (its period is longer than the clip; `unavailable` gives the
+bound), one of 1 to `MIN_FIT_CYCLES` (1.25) cycles gets f0 with a flag (below 1.25 the
+short-clip fit can be biased by more than 5 %); a channel whose own fit holds fewer than
+1.25 cycles has its f0 null with that reason, and the other channels keep theirs.
+
+Channel agreement (short clips, where no regime tells whether the channels vibrate
+together): a channel's f0 is compared with the glottal gap's; one that differs by more than
+`AGREEMENT_TOLERANCE` (5 %) is flagged as half, double or disagreeing, its f0 is null in the
+table (the fitted value stays under `agreement`), and so is a medial left/right pair whose
+f0 differ by more than 5 % of the gap's (flagged; a real left/right frequency difference
+and a segmentation fault look alike on 1-3 cycles). Flags are one line each under `flags`.
 Every error names the file that was passed (`Waveform.path`).
 """
 
@@ -37,6 +51,9 @@ from .regimes import MIN_CYCLES, MIN_SAMPLES, UNAVAILABLE, classify_regimes
 from .spectra import amplitude_spectrum, interpolated_fft
 
 MIN_FFT_CYCLES = 3.0  # the interpolated FFT's own limit (spectra.interpolated_fft)
+MIN_FIT_CYCLES = 1.25  # below, the short-clip fit is biased by more than 5 % (f0.py)
+ONE_CYCLE = 1.0  # below, the clip is shorter than the period it would measure
+AGREEMENT_TOLERANCE = 0.05  # relative f0 difference from the gap's that is flagged
 NOISE_MIN_SAMPLES = 128  # below, the periodogram's bins are mostly the vibration's lines
 
 
@@ -117,8 +134,12 @@ def analyze(wf: Waveform, *, window_ms: float | None = None, n_fft: int | None =
         short = short or not (f_gap * n_s / fs >= MIN_FFT_CYCLES)
     unavailable: dict[str, str] = {}
     channels: dict[str, dict[str, float | None]] = {}
+    flags: list[str] = []
+    agreement: dict[str, Any] | None = None
     if short:
-        clip = (f"{n_s} samples ({1e3 * n_s / fs:.4g} ms) hold {f_gap * n_s / fs:.2f} cycles "
+        duration_ms = 1e3 * n_s / fs
+        gap_cycles = f_gap * n_s / fs if np.isfinite(f_gap) else 0.0
+        clip = (f"{n_s} samples ({duration_ms:.4g} ms) hold {gap_cycles:.2f} cycles "
                 f"of f0 ≈ {f_gap:.4g} Hz, fewer than {MIN_FFT_CYCLES:g}")
         f_ch, u_ch = short_clip_f0(x.T, fs, fmin_hz=min(fmin_hz, 0.25 * fs), fmax_hz=fmax)
         cm = cycle_metrics(x, fs, wf.channels, f0_hz=f_gap, closed_fraction=closed_fraction,
@@ -130,6 +151,19 @@ def analyze(wf: Waveform, *, window_ms: float | None = None, n_fft: int | None =
                             f"amplitude_{u}": None, "phase_rad": None, f"h_{u}": _num(cm.h[ch])}
         f0, f0_unc = float(f_gap), float(u_gap)
         f0_method = "short-clip harmonic fit of the total glottal gap (f0.py)"
+        if gap_cycles < ONE_CYCLE:
+            unavailable["f0_hz"] = (
+                f"the {duration_ms:.4g} ms clip holds less than one cycle of the total "
+                f"glottal gap (best fit {f_gap:.4g} Hz, {gap_cycles:.2f} cycles): its period "
+                f"is longer than the clip, so f0 is below about {1e3 / duration_ms:.4g} Hz "
+                "and cannot be measured")
+            f0 = f0_unc = float("nan")
+        elif gap_cycles < MIN_FIT_CYCLES:
+            flags.append(f"f0: the clip holds {gap_cycles:.2f} cycles of the glottal gap, "
+                         f"fewer than {MIN_FIT_CYCLES:g}: the short-clip fit may be biased by "
+                         "more than 5 %")
+        agreement = _channel_agreement(wf.channels, channels, f0, f_ch, n_s, fs, constant,
+                                       unavailable, flags)
     else:
         cm = cycle_metrics(x, fs, wf.channels, closed_fraction=closed_fraction, n_fft=n_fft,
                            window=window, fmin_hz=fmin_hz)
@@ -192,25 +226,96 @@ def analyze(wf: Waveform, *, window_ms: float | None = None, n_fft: int | None =
         "cycles": n_cycles,
         "regime": regime, "period": period, "lr_ratio": lr,
         "unavailable": unavailable,
+        "agreement": agreement,
+        "flags": flags,
         "_slice": sl, "_freq_hz": freq, "_amplitude": amp, "_boundaries": b,
     }
+
+
+def _relation(ratio: float, tol: float) -> str:
+    """`agrees`, `half`, `double` or `disagrees`: a channel's f0 over the reference's."""
+    if abs(ratio - 1.0) <= tol:
+        return "agrees"
+    if abs(2.0 * ratio - 1.0) <= tol:
+        return "half"
+    if abs(0.5 * ratio - 1.0) <= tol:
+        return "double"
+    return "disagrees"
+
+
+def _channel_agreement(names: list[str], channels: dict[str, dict[str, float | None]],
+                       f_ref: float, f_fit: np.ndarray, n_s: int, fs: float,
+                       constant: np.ndarray, unavailable: dict[str, str], flags: list[str],
+                       tol: float = AGREEMENT_TOLERANCE) -> dict[str, Any]:
+    """Each channel's short-clip f0 against the gap's `f_ref` (module docstring). Nulls the
+    f0 of a channel that holds fewer than MIN_FIT_CYCLES or disagrees, with its reason in
+    `unavailable`, appends the flags, and returns the `agreement` record."""
+    duration_ms = 1e3 * n_s / fs
+    per: dict[str, dict[str, Any]] = {}
+    for i, ch in enumerate(names):
+        f = float(f_fit[i])
+        if constant[i] or not np.isfinite(f):
+            continue  # a constant channel has its own reason
+        cycles = f * n_s / fs
+        entry: dict[str, Any] = {"f0_fit_hz": f, "cycles": cycles}
+        per[ch] = entry
+        # Half or double the gap's f0 says more than "too short": the relation comes first.
+        status = _relation(f / f_ref, tol) if np.isfinite(f_ref) else "no reference"
+        if np.isfinite(f_ref):
+            entry["ratio_to_gap"] = f / f_ref
+        if status in ("half", "double", "disagrees"):
+            what = (f"{status} the glottal gap's" if status in ("half", "double")
+                    else f"{100 * abs(f / f_ref - 1):.0f} % from the glottal gap's")
+            flags.append(f"{ch}: f0 {f:.4g} Hz is {what} {f_ref:.4g} Hz (tolerance "
+                         f"{100 * tol:g} %): not a measurement of the clip's f0")
+            unavailable[f"{ch}.f0_hz"] = (f"disagrees with the glottal gap: {f:.4g} Hz "
+                                          f"against {f_ref:.4g} Hz ({status})")
+            channels[ch]["f0_hz"] = channels[ch]["f0_uncertainty_hz"] = None
+        elif cycles < MIN_FIT_CYCLES:
+            status = "too short"
+            unavailable[f"{ch}.f0_hz"] = (
+                f"column {ch}, rows 1-{n_s}: fewer than {MIN_FIT_CYCLES:g} cycles (f0 ≈ "
+                f"{f:.4g} Hz over {duration_ms:.4g} ms): the short-clip fit is biased by more "
+                "than 5 % there")
+            channels[ch]["f0_hz"] = channels[ch]["f0_uncertainty_hz"] = None
+        entry["status"] = status
+    medial: dict[str, Any] | None = None
+    left, right = per.get("left_medial"), per.get("right_medial")
+    # Only a pair that each agree with the gap: a flagged channel has its own flag already.
+    if left and right and left["status"] == right["status"] == "agrees":
+        diff = abs(left["f0_fit_hz"] - right["f0_fit_hz"]) / f_ref
+        medial = {"left_hz": left["f0_fit_hz"], "right_hz": right["f0_fit_hz"],
+                  "difference_of_gap": diff, "agrees": bool(diff <= tol)}
+        if diff > tol:
+            flags.append(f"medial: left {left['f0_fit_hz']:.4g} Hz and right "
+                         f"{right['f0_fit_hz']:.4g} Hz differ by {100 * diff:.0f} % of the "
+                         f"gap's f0 (tolerance {100 * tol:g} %): a left/right frequency "
+                         "difference or a segmentation fault, which 1-3 cycles cannot tell "
+                         "apart")
+    return {"reference": "short-clip fit of the total glottal gap", "reference_hz": _num(f_ref),
+            "tolerance": tol, "channels": per, "medial_left_right": medial}
 
 
 def summary_line(features: dict[str, Any], path: str) -> str:
     """The one-line summary `analyze` prints; on a short clip a second line says what the
     clip can and cannot support."""
     f = features
-    f0 = f"{f['f0_hz']:.4f}" if f["f0_hz"] is not None else "-"
+    f0 = f"{f['f0_hz']:.4f}" if f["f0_hz"] is not None else "unavailable"
     unc = f" ± {f['f0_uncertainty_hz']:.2g}" if f["f0_uncertainty_hz"] is not None else ""
     regime = (f"regime {f['regime']} (period {f['period']}), left:right {f['lr_ratio']}"
               if f["regime"] is not None else "regime unavailable")
-    line = (f"{path}: {regime}, f0 {f0}{unc} Hz, {f['cycles']} cycles, units {f['units']}")
+    hz = " Hz" if f["f0_hz"] is not None else ""
+    line = (f"{path}: {regime}, f0 {f0}{unc}{hz}, {f['cycles']} cycles, units {f['units']}")
     if f["short_clip"]:
         gone = [k for k in f["unavailable"] if k != "regime"]
         line += (f"\nshort clip ({f['window']['samples']} samples, "
                  f"{f['window']['duration_ms']:.4g} ms): f0 by the short-clip fit with its "
                  f"uncertainty, cycle metrics over the {f['cycles']} complete cycle(s); "
                  f"unavailable: {', '.join(gone)}, regime (reasons in features.json)")
+        if "f0_hz" in f["unavailable"]:
+            line += f"\nf0 unavailable: {f['unavailable']['f0_hz']}"
+    for flag in f.get("flags", []):
+        line += f"\nflag: {flag}"
     return line
 
 

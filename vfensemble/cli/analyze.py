@@ -11,7 +11,6 @@ import typer
 from ._app import app, bounded, default_out, echo, guarded, out_help
 
 MAX_FFT_POINTS = 1 << 20
-MIN_CYCLES = 1.25
 OUTPUTS = ("features.json", "features.csv", "analysis.rrd")
 
 
@@ -51,9 +50,9 @@ def analyze(
 
         out = default_out(out, "analyze", waveform.stem)
         with staged_outputs(out, OUTPUTS) as stage:
-            # A real 30-frame clip holds 1.5-3 cycles (the short-clip path); below 1.25 the
-            # short-clip fit itself is biased by more than 5 %.
-            wf = read_waveform(waveform, min_cycles=MIN_CYCLES, constant_ok=True)
+            # A real 30-frame clip holds 0.4-3 cycles: what too few cycles cannot give is
+            # marked unavailable by the analysis, not refused (analysis/features.py).
+            wf = read_waveform(waveform, min_cycles=0, constant_ok=True)
             feats = run_analysis(wf, window_ms=window_ms, n_fft=fft_points,
                                  window=window.value)
             header, rows = feature_rows(feats)
