@@ -13,6 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from vfensemble.cli import app
+from vfensemble.hsv import read_frames
 from vfensemble.recording import read_recording, read_scalars
 
 BAGLS = Path(__file__).resolve().parents[1] / "datasets" / "bagls"
@@ -86,10 +87,6 @@ def test_per_frame_axis_other_positions_and_explicit_orientation(tmp_path):
 
 
 def test_image_folder_needs_fps_and_accepts_it(tmp_path):
-    import cv2
-
-    from vfensemble.hsv import read_frames
-
     frames = read_frames(BAGLS / "clip57.mp4").astype(np.uint8)
     folder = tmp_path / "frames"
     folder.mkdir()
@@ -109,6 +106,9 @@ def _bad_inputs(tmp: Path) -> dict[str, tuple[list, str]]:
     (tmp / "junk.mp4").write_bytes(np.random.default_rng(1).bytes(3000))
     np.save(tmp / "empty.npy", np.zeros((0, 16, 16), np.uint8))
     np.save(tmp / "flat.npy", np.full((10, 32, 32), 120, np.uint8))
+    clip0 = read_frames(BAGLS / "clip0.mp4").astype(np.uint8)
+    np.save(tmp / "one.npy", clip0[:1])
+    np.save(tmp / "seven.npy", clip0[:7])
     # Tissue-like texture with sensor noise, static: both segmenters find a dark patch in
     # it, which never opens or closes.
     rng_t = np.random.default_rng(5)
@@ -116,6 +116,13 @@ def _bad_inputs(tmp: Path) -> dict[str, tuple[list, str]]:
     tex = 140 + 25 * tex / tex.std()
     np.save(tmp / "texture.npy", np.clip(tex + rng_t.normal(0, 3, (30, 256, 256)), 0, 255
                                          ).astype(np.uint8))
+    # A high-contrast texture has near-black patches that look like a dark opening, but
+    # their outline moves only with the sensor noise.
+    rng_h = np.random.default_rng(5)
+    tex_h = cv2.GaussianBlur(rng_h.normal(0.0, 1.0, (256, 256)), (0, 0), 3)
+    tex_h = 140 + 60 * tex_h / tex_h.std()
+    np.save(tmp / "dark_texture.npy", np.clip(tex_h + rng_h.normal(0, 3, (30, 256, 256)), 0,
+                                              255).astype(np.uint8))
     np.save(tmp / "small_mask.npy", np.zeros((30, 256, 256), bool))
     rng = np.random.default_rng(2)
     (tmp / "junk.onnx").write_bytes(rng.bytes(2000))
@@ -126,9 +133,14 @@ def _bad_inputs(tmp: Path) -> dict[str, tuple[list, str]]:
         "mask size": ([BAGLS / "clip0.mp4", "--mask", tmp / "small_mask.npy"],
                       "the video is 30 frames of 512x256"),
         "no glottis": ([tmp / "flat.npy", "--fps", 4000], "no glottis found"),
+        "one frame": ([tmp / "one.npy", "--fps", 4000], "1 frame: too few for a waveform"),
+        "seven frames": ([tmp / "seven.npy", "--fps", 4000],
+                         "7 frames: too few for a waveform (the f0 of a clip needs at least 8)"),
         "static texture": ([tmp / "texture.npy", "--fps", 4000],
                            "nothing glottis-like: the region the network segmenter found "
-                           "does not change between frames"),
+                           "neither changes between frames"),
+        "dark static texture": ([tmp / "dark_texture.npy", "--fps", 4000],
+                                "nor is a dark opening with moving edges"),
         "static texture, classical": ([tmp / "texture.npy", "--fps", 4000, "--segmenter",
                                        "classical"], "the region the classical segmenter"),
         "network unreadable": ([BAGLS / "clip0.mp4", "--model", tmp / "junk.onnx"],
@@ -141,7 +153,8 @@ def _bad_inputs(tmp: Path) -> dict[str, tuple[list, str]]:
 
 
 @pytest.mark.parametrize("case", ["missing", "zero frames", "undecodable", "mask size",
-                                  "no glottis", "static texture",
+                                  "no glottis", "one frame", "seven frames",
+                                  "static texture", "dark static texture",
                                   "static texture, classical", "network unreadable",
                                   "network missing", "both scales"])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, case):

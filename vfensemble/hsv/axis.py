@@ -133,16 +133,34 @@ def _points_posterior_first(points: np.ndarray, centre: np.ndarray, d: np.ndarra
     if anterior == "right":
         return d[0] > 0 or (d[0] == 0 and d[1] > 0)
     # auto: the end where the opening is wider is posterior.
-    rel = points - centre
+    width_lo, width_hi = end_widths(points, centre, d)
+    return bool(width_lo > width_hi)
+
+
+def end_widths(points: np.ndarray, centre: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+    """Widths (px) of the opening across the axis over the END_FRACTION of its length at
+    the end `d` points away from and at the end it points to (what `auto` compares)."""
+    rel = np.asarray(points, dtype=np.float64) - centre
     along = rel @ d
     across = rel @ np.array([-d[1], d[0]])
     lo, hi = along.min(), along.max()
     span = END_FRACTION * (hi - lo)
     near_lo = across[along <= lo + span]
     near_hi = across[along >= hi - span]
-    width_lo = np.ptp(near_lo) if near_lo.size else 0.0
-    width_hi = np.ptp(near_hi) if near_hi.size else 0.0
-    return bool(width_lo > width_hi)
+    return (float(np.ptp(near_lo)) if near_lo.size else 0.0,
+            float(np.ptp(near_hi)) if near_hi.size else 0.0)
+
+
+def pooled_end_widths(masks: np.ndarray) -> tuple[float, float] | None:
+    """(narrower, wider) end widths (px) of the opening pooled over the open frames, the
+    ends `auto` decides between; None without an axis."""
+    pooled = [p for p in (contour_points(m) for m in masks) if len(p) >= MIN_CONTOUR_POINTS]
+    if not pooled:
+        return None
+    points = np.concatenate(pooled)
+    centre, d = fit_line(points)
+    a, b = end_widths(points, centre, d)
+    return min(a, b), max(a, b)
 
 
 def anterior_side(axis: Axis) -> str:

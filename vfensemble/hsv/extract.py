@@ -10,15 +10,17 @@ a failure anywhere leaves nothing on disk.
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
-from ..errors import VideoError
-from ..waveform import Waveform, channel_names, segment_names
-from .axis import AXIS_MODES, Axis, anterior_side, clip_axes, contour_points
+from ..errors import VfWarning, VideoError
+from ..waveform import MIN_ROWS, Waveform, channel_names, segment_names
+from .axis import AXIS_MODES, Axis, anterior_side, clip_axes, contour_points, pooled_end_widths
 from .displacement import DEFAULT_FRACTIONS, clip_displacements, glottal_area
 from .masks import read_masks
 from .network import default_model, segment_glottis_network
@@ -31,6 +33,21 @@ DEFAULT_SEGMENTER = "network"  # benchmarks/results/segmentation.json: the bette
 # many times more than the frame's tissue does (`temporal_contrast`; measured in the README).
 MIN_TEMPORAL_CONTRAST = 2.0
 TISSUE_SD_FLOOR = 0.5  # grey levels: a noiseless rendered video still has a finite contrast
+# A glottis that stays open through a clip (1-4 cycles of a low-amplitude or breathy voice)
+# changes little, yet is a dark opening: its median grey at most this fraction of the tissue
+# just around it (`darkness`), with an outline that changes more than sensor noise
+# (`edge_contrast`). Chosen on the 64 dev clips and made-up textures
+# (benchmarks/glottis_contrast.py, benchmarks/results/glottis_contrast.json).
+MAX_DARKNESS = 0.65
+MIN_EDGE_CONTRAST = 1.15
+RING_PX = (3, 6)  # the tissue ring around the region: from 3 to 6 px outside it
+# `--anterior auto` needs one end of the opening wider than the other by this fraction.
+MIN_END_CONTRAST = 0.1
+
+
+def _tissue_sd(sd: np.ndarray, found: np.ndarray) -> float:
+    tissue = float(np.median(sd[~found])) if (~found).any() else 0.0
+    return max(tissue, TISSUE_SD_FLOOR)
 
 
 def temporal_contrast(frames: np.ndarray, masks: np.ndarray) -> float:
@@ -39,8 +56,52 @@ def temporal_contrast(frames: np.ndarray, masks: np.ndarray) -> float:
     over the median one of the pixels none holds (floored at TISSUE_SD_FLOOR)."""
     found = np.asarray(masks, dtype=bool).any(axis=0)
     sd = np.asarray(frames, dtype=np.float64).std(axis=0)
-    tissue = float(np.median(sd[~found])) if (~found).any() else 0.0
-    return float(sd[found].mean()) / max(tissue, TISSUE_SD_FLOOR)
+    return float(sd[found].mean()) / _tissue_sd(sd, found)
+
+
+def edge_contrast(frames: np.ndarray, masks: np.ndarray) -> float:
+    """`temporal_contrast` over the pixels some masks hold and others not (where an outline
+    moves); 0 when every mask is the same."""
+    masks = np.asarray(masks, dtype=bool)
+    found = masks.any(axis=0)
+    band = found & ~masks.all(axis=0)
+    if not band.any():
+        return 0.0
+    sd = np.asarray(frames, dtype=np.float64).std(axis=0)
+    return float(sd[band].mean()) / _tissue_sd(sd, found)
+
+
+def darkness(frames: np.ndarray, masks: np.ndarray) -> float:
+    """Median over the frames with a mask of the region's median grey over that of the
+    tissue ring RING_PX around it: near 0 for a dark opening, near 1 for a shade."""
+    near, far = (cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+                 for r in RING_PX)
+    ratios = []
+    for frame, mask in zip(frames, np.asarray(masks, dtype=bool), strict=True):
+        if not mask.any():
+            continue
+        m8 = mask.astype(np.uint8)
+        ring = (cv2.dilate(m8, far) > 0) & ~(cv2.dilate(m8, near) > 0)
+        if not ring.any():
+            continue
+        ratios.append(float(np.median(frame[mask])) / max(float(np.median(frame[ring])), 1.0))
+    return float(np.median(ratios)) if ratios else 1.0
+
+
+def glottis_like(frames: np.ndarray, masks: np.ndarray, dark_opening: bool = True
+                 ) -> tuple[bool, dict[str, float]]:
+    """Whether what a segmenter found is a glottis: it changes between frames
+    (MIN_TEMPORAL_CONTRAST), or (with `dark_opening`) it is a dark opening (MAX_DARKNESS)
+    whose outline moves (MIN_EDGE_CONTRAST). The second route is for the network, whose
+    regions are glottis-shaped: the classical segmenter's darkening region takes in shaded
+    tissue, through which a moving highlight passes as a moving outline. Returns the verdict
+    and the three measures."""
+    m = {"temporal_contrast": temporal_contrast(frames, masks),
+         "darkness": darkness(frames, masks), "edge_contrast": edge_contrast(frames, masks)}
+    ok = (m["temporal_contrast"] >= MIN_TEMPORAL_CONTRAST
+          or (dark_opening and m["darkness"] <= MAX_DARKNESS
+              and m["edge_contrast"] >= MIN_EDGE_CONTRAST))
+    return ok, m
 
 
 @dataclass
@@ -90,8 +151,7 @@ def extract(video: str | os.PathLike, mask: str | os.PathLike | None = None, *,
     dorsal at 25/50/75 %). `segmenter`: network (the U-Net of `network`, file `model`,
     default the shipped one) or classical (`segment`); ignored with `mask`. Raises
     `VideoError` for unusable input, when no frame shows a glottis, or when what the
-    segmenter found does not change between frames (`temporal_contrast` below
-    MIN_TEMPORAL_CONTRAST: not a vibrating glottis).
+    segmenter found is not glottis-like (`glottis_like`).
     """
     if segmenter not in SEGMENTERS:
         raise VideoError(f"segmenter must be one of {', '.join(SEGMENTERS)}, got {segmenter!r}")
@@ -107,6 +167,9 @@ def extract(video: str | os.PathLike, mask: str | os.PathLike | None = None, *,
         raise VideoError(f"probe fractions must lie in [0, 1], got {fractions}")
 
     frames = read_frames(video)
+    if len(frames) < MIN_ROWS:
+        raise VideoError(f"{video}: {len(frames)} frame{'s' if len(frames) != 1 else ''}: too "
+                         f"few for a waveform (the f0 of a clip needs at least {MIN_ROWS})")
     fs_hz, rate_source = capture_rate(video, fps)
     if mask is not None:
         masks = read_masks(mask, frames.shape)
@@ -121,18 +184,35 @@ def extract(video: str | os.PathLike, mask: str | os.PathLike | None = None, *,
     if not masks.any():
         raise VideoError(f"{video}: no glottis found in any of the {len(frames)} frames "
                          f"(segmenter {segmenter if mask is None else 'given masks'})")
-    if mask is None and len(frames) > 1:
+    if mask is None:
         # A static texture, a highlight or the vignette can look like a dark slit in one
-        # frame; only a glottis opens and closes.
-        contrast = temporal_contrast(frames, masks)
-        if contrast < MIN_TEMPORAL_CONTRAST:
-            raise VideoError(f"{video}: nothing glottis-like: the region the {segmenter} "
-                             f"segmenter found does not change between frames (temporal "
-                             f"contrast {contrast:.2f}; a vibrating glottis gives at least "
-                             f"{MIN_TEMPORAL_CONTRAST:g})")
+        # frame; a glottis opens and closes, or at least is a dark opening whose edges move.
+        ok, m = glottis_like(frames, masks, dark_opening=segmenter == "network")
+        if not ok:
+            opening = (f"nor is a dark opening with moving edges (darkness "
+                       f"{m['darkness']:.2f}, at most {MAX_DARKNESS:g}; edge contrast "
+                       f"{m['edge_contrast']:.2f}, at least {MIN_EDGE_CONTRAST:g})"
+                       if segmenter == "network" else
+                       "(a glottis that stays open is recognised by --segmenter network)")
+            raise VideoError(
+                f"{video}: nothing glottis-like: the region the {segmenter} segmenter found "
+                f"{'neither changes' if segmenter == 'network' else 'does not change'} "
+                f"between frames (temporal contrast "
+                f"{m['temporal_contrast']:.2f}; a vibrating glottis gives at least "
+                f"{MIN_TEMPORAL_CONTRAST:g}) {opening}")
     axes = clip_axes(masks, axis_mode, anterior, left_fold)
     if axes is None:
         raise VideoError(f"{video}: no glottis large enough for an axis in any frame")
+    orientation_note = None
+    if anterior == "auto":
+        narrow, wide = pooled_end_widths(masks) or (0.0, 0.0)
+        if wide <= (1.0 + MIN_END_CONTRAST) * narrow:
+            # The opening is about as wide at both ends: which is anterior is a guess, and it
+            # names the ventral and dorsal channels.
+            orientation_note = (f"{video}: the anterior end cannot be told from the image "
+                                f"(the opening is {narrow:.0f} and {wide:.0f} px wide at its "
+                                f"ends); took {anterior_side(axes[0])}: --anterior decides")
+            warnings.warn(orientation_note, VfWarning, stacklevel=2)
 
     left, right, is_open, contact_found = clip_displacements(masks, axes, fractions, frames)
     scale, units, calibration = _calibration(axes, cm_per_px, glottal_length_cm)
@@ -164,6 +244,7 @@ def extract(video: str | os.PathLike, mask: str | os.PathLike | None = None, *,
             "anterior_option": anterior,
             "anterior_rule": ("auto: the narrower end of the opening is anterior"
                               if anterior == "auto" else "given"),
+            "anterior_undecided": orientation_note,
             "left_fold": left_fold,
             "sign": "signed distance from the glottal axis: right fold positive, left negative",
         },

@@ -139,9 +139,11 @@ def capture_rate(path: str | os.PathLike, fps: float | None = None) -> tuple[flo
             rate = json.loads(meta.read_text())[META_RATE_KEY]
             rate = float(rate)
         except (ValueError, KeyError, TypeError) as exc:
-            raise VideoError(f"{meta}: no usable \"{META_RATE_KEY}\" ({exc!r})") from None
+            raise VideoError(f"{meta}: no usable \"{META_RATE_KEY}\" ({exc!r}), so the "
+                             "capture rate is unknown: give --fps") from None
         if not np.isfinite(rate) or rate <= 0:
-            raise VideoError(f"{meta}: \"{META_RATE_KEY}\" must be positive, got {rate}")
+            raise VideoError(f"{meta}: \"{META_RATE_KEY}\" must be positive, got {rate}: "
+                             "fix it or give --fps")
         return rate, str(meta)
     container = _container_fps(Path(path))
     said = f" (the container says {container:g} fps, which is not trusted)" if container else ""
