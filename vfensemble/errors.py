@@ -25,5 +25,9 @@ class OutputError(VfError, OSError):
     """An output location that cannot receive a command's files (names the path)."""
 
 
+class DiskFullError(OutputError):
+    """No space left (or over quota) on the device of an output; names the output."""
+
+
 class VfWarning(UserWarning):
     """Input that is valid but unusual; the CLI prints it as one `warning:` line."""

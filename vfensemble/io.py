@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import shutil
@@ -10,6 +11,8 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from .errors import DiskFullError
 
 
 @contextmanager
@@ -20,17 +23,43 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     they raise, the temporary file is removed and `path` is untouched.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp creates 0600; results are for sharing
+    tmp_path = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
+        tmp_path = Path(tmp)
+        os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp creates 0600; results are for sharing
         yield tmp_path
         os.replace(tmp_path, path)
+    except OSError as exc:
+        if exc.errno in DISK_FULL:
+            raise DiskFullError(disk_full_message(path)) from None
+        raise
     finally:
-        if tmp_path.exists():
+        if tmp_path is not None and tmp_path.exists():
             tmp_path.unlink()
+
+
+# No space (ENOSPC) or over quota (EDQUOT): the environment, not the data.
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
+STAGE_PREFIX = ".vfensemble-stage-"
+STAGING_PREFIXES = (STAGE_PREFIX, ".extract-")  # hidden folders files are staged in
+
+
+def disk_full_message(path: str | os.PathLike | None) -> str:
+    """The one line for a full disk: which output (a staged file is named by where it was
+    going) and that nothing already written was lost."""
+    if path is None:
+        where = "an output file"
+    else:
+        path = Path(path)
+        while path.parent.name.startswith(STAGING_PREFIXES):  # where it was going
+            path = path.parent.parent / path.name
+        where = str(path)
+    return (f"{where}: no space left on the device while writing it; nothing already "
+            "written was lost (files there before are as they were, this one was not "
+            "created): free space and run the command again")
 
 
 def check_output_folder(out: str | os.PathLike, names: Iterable[str] = (),
@@ -73,7 +102,7 @@ def staged_outputs(out: str | os.PathLike, names: Iterable[str] = (), option: st
     made = [p for p in (out, *out.parents) if not p.exists()]
     try:
         out.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=".vfensemble-stage-", dir=out))
+        stage = Path(tempfile.mkdtemp(prefix=STAGE_PREFIX, dir=out))
     except OSError as exc:
         _remove_empty(made)
         raise OutputError(f"{option} {out}: cannot write there ({exc.strerror or exc})") from None

@@ -19,6 +19,8 @@ from typer.core import TyperGroup
 # Quiet Taichi before anything imports it (STYLE.md: banner and network version check).
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+# Rerun's writer thread logs its own failures on stderr; the command reports them itself.
+os.environ.setdefault("RUST_LOG", "off")
 
 
 class OneLineErrors(TyperGroup):
@@ -99,16 +101,28 @@ def guarded() -> Iterator[None]:
         raise fail(str(exc)) from None
     except FileNotFoundError as exc:
         raise fail(f"{exc.filename}: no such file") from None
+    except OSError as exc:
+        from ..io import DISK_FULL, disk_full_message
+
+        if exc.errno not in DISK_FULL:
+            raise _internal(exc) from None
+        raise fail(disk_full_message(exc.filename)) from None
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         raise typer.Exit(130) from None
     except (typer.Exit, typer.Abort):
         raise
     except Exception as exc:  # a bug, not bad input: still one line, exit 1
-        if os.environ.get("VFENSEMBLE_DEBUG"):
-            raise
-        raise fail(f"internal error: {type(exc).__name__}: {exc} "
-                   "(set VFENSEMBLE_DEBUG=1 for a traceback)", code=1) from None
+        raise _internal(exc) from None
+
+
+def _internal(exc: Exception) -> BaseException:
+    """A bug, not bad input: one line and exit 1 (the exception itself under
+    VFENSEMBLE_DEBUG)."""
+    if os.environ.get("VFENSEMBLE_DEBUG"):
+        return exc
+    return fail(f"internal error: {type(exc).__name__}: {exc} "
+                "(set VFENSEMBLE_DEBUG=1 for a traceback)", code=1)
 
 
 def run_guarded(fn: Callable[[], T]) -> T:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import uuid
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -11,6 +12,7 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
+from ..errors import OutputError
 from ..io import atomic_path
 
 APP_ID = "vfensemble"
@@ -27,8 +29,10 @@ def recording_file(path: str | Path, blueprint: Any = None,
                    recording_name: str | None = None) -> Iterator[rr.RecordingStream]:
     """A RecordingStream that writes `path` atomically, with `blueprint` stored in the file.
 
-    The stream is closed (file footer written) before the temporary file is moved into
-    place, so a reader never sees a truncated recording.
+    The stream is closed (file footer written) and the file read back before the
+    temporary file is moved into place, so a reader never sees a truncated recording: Rerun
+    writes on its own thread and only logs a failure (a full disk), so reading back is how
+    it is noticed.
     """
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream(APP_ID, recording_id=str(uuid.uuid4()))
@@ -39,6 +43,30 @@ def recording_file(path: str | Path, blueprint: Any = None,
             yield rec
         finally:
             rec.disconnect()
+        _check_written(tmp, Path(path))
+
+
+def _check_written(tmp: Path, path: Path) -> None:
+    """Raise unless `tmp` reads back as a whole recording (cheap: 0.04 s for 3 MB)."""
+    import errno
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "no footer": the truncation reported below
+            for _ in RrdReader(str(tmp)).stream():
+                pass
+    except (RuntimeError, OSError, ValueError) as exc:
+        st = os.statvfs(tmp.parent)
+        if st.f_bavail * st.f_frsize < FULL_DISK_BYTES:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path)) from None
+        raise OutputError(f"{path}: the recording could not be written completely "
+                          f"({exc})") from None
+
+
+FULL_DISK_BYTES = 16 << 20  # less free space than this after a failed write: a full disk
 
 
 def time_indexes(time_ms: np.ndarray) -> list[rr.TimeColumn]:

@@ -19,7 +19,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from ..errors import VfError
+from ..errors import DiskFullError, VfError
+from ..io import DISK_FULL, disk_full_message
 
 LOCK_FILE = "sweep.lock"
 
@@ -101,10 +102,15 @@ def folder_lock(out: str | Path) -> Iterator[str | None]:
                     and not _pid_alive(previous.get("pid")))
             gone = "no longer running" if dead else "no longer holding it"
             note = f"took over the stale lock of {describe(previous)} ({gone})"
-        os.ftruncate(fd, 0)
-        os.lseek(fd, 0, os.SEEK_SET)
-        os.write(fd, (json.dumps(_owner()) + "\n").encode())
-        os.fsync(fd)
+        try:
+            os.ftruncate(fd, 0)
+            os.lseek(fd, 0, os.SEEK_SET)
+            os.write(fd, (json.dumps(_owner()) + "\n").encode())
+            os.fsync(fd)
+        except OSError as exc:
+            if exc.errno in DISK_FULL:
+                raise DiskFullError(disk_full_message(path)) from None
+            raise
         yield note
     finally:
         # Unlink while still holding the lock, so that no one else can hold this inode.

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import VfError
+from ..errors import DiskFullError, VfError
 from ..io import write_json_atomic
 from .lock import folder_lock, lock_holder, locked
 from .members import shard_members
@@ -277,7 +277,11 @@ def _run_prepared(spec: SweepSpec, out: Path, resume: bool,
     try:
         for res in execute(pending):
             t_io = time.perf_counter()
-            write_shard(out, spec, res.index, res.table)
+            try:
+                write_shard(out, spec, res.index, res.table)
+            except DiskFullError as exc:
+                raise DiskFullError(f"{exc}; the shards already written are kept, and "
+                                    f"`{repair_command(out)}` finishes the sweep") from None
             times["io_s"] += time.perf_counter() - t_io
             times["kernel_s"] += res.kernel_s
             times["analysis_s"] += res.analysis_s
