@@ -3,6 +3,13 @@
     python benchmarks/segmentation.py --data /path/to/bagls_dev \
         [--segmenters classical,network] [--json benchmarks/results/segmentation.json] \
         [--estimate earlier_segmentation.json] [--model candidate.onnx]
+    python benchmarks/segmentation.py --frames /path/to/bagls_frames_extra \
+        [--json benchmarks/results/segmentation_extra.json]
+
+`--frames`: a flat folder of single frames (`K.png`, `K_seg.png`, `K.meta`) from recordings
+the network never saw (other cameras, clinics and anatomy): the network alone (the classical
+segmenter needs a clip), each frame segmented on its own, scored per frame and per recording
+(its "Video Id").
 
 Scores per the split's README: Dice per frame with a non-empty expert mask, averaged over the
 frames of a part; closed frames (empty expert mask) as the fraction predicted empty. Reported
@@ -37,8 +44,10 @@ import cv2
 import numpy as np
 
 from vfensemble.hsv.devset import HOLDOUT_IDS, dice_scores, read_recording_folder, recording_folders
+from vfensemble.hsv.masks import to_mask
 from vfensemble.hsv.network import MODEL_TRAINED_ON_HOLDOUT, segment_glottis_network
 from vfensemble.hsv.segment import segment_glottis
+from vfensemble.hsv.video import read_frames
 
 SEGMENTERS = {"classical": segment_glottis, "network": segment_glottis_network}
 
@@ -96,6 +105,39 @@ def score(name: str, recordings: list, model: Path | None = None) -> dict:
     return out
 
 
+def score_frames(folder: Path, model: Path | None = None) -> dict:
+    """The network's scores on a flat folder of single frames (module docstring)."""
+    stems = sorted((p.stem for p in folder.glob("*.png") if not p.stem.endswith("_seg")),
+                   key=int)
+    segment_glottis_network(np.zeros((1, 64, 64), np.float32), model)  # load outside timing
+    by_rec: dict[int, list] = defaultdict(list)
+    by_camera: dict[str, list] = defaultdict(list)
+    seconds = 0.0
+    for stem in stems:
+        frame = read_frames(folder / f"{stem}.png")
+        truth = to_mask(read_frames(folder / f"{stem}_seg.png"))
+        meta = json.loads((folder / f"{stem}.meta").read_text())
+        t0 = time.perf_counter()
+        pred = segment_glottis_network(frame, model)
+        seconds += time.perf_counter() - t0
+        dice, closed = dice_scores(pred, truth)
+        by_rec[int(meta["Video Id"])].append((dice, closed))
+        by_camera[meta.get("Camera", "unknown")].append((dice, closed))
+    per_rec = {vid: float(np.concatenate([d for d, _ in v]).mean())
+               for vid, v in by_rec.items() if sum(d.size for d, _ in v)}
+    everything = [x for v in by_rec.values() for x in v]
+    out = {"data": str(folder), "frames": len(stems), "recordings": len(by_rec),
+           "frames_per_s": round(len(stems) / seconds, 2),
+           "all": summary([d for d, _ in everything], [c for _, c in everything])
+           | {"mean_dice_per_recording": round(float(np.mean(list(per_rec.values()))), 4),
+              "worst_recording_dice": round(min(per_rec.values()), 4),
+              "recordings_below_0.5": sorted(v for v, d in per_rec.items() if d < 0.5)},
+           "cameras": {c: summary([d for d, _ in v], [k for _, k in v])
+                       for c, v in sorted(by_camera.items())},
+           "per_recording": {str(v): round(d, 4) for v, d in sorted(per_rec.items())}}
+    return out
+
+
 def estimate(path: Path) -> dict:
     """The `generalization_estimate` entry from a JSON of this script: copied when it has one,
     else made from its network entry (which must be of a model trained on the fit part)."""
@@ -118,7 +160,10 @@ def estimate(path: Path) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--data", type=Path, default=None)
+    ap.add_argument("--frames", type=Path, default=None,
+                    help="a flat folder of single frames of unseen recordings (K.png, "
+                         "K_seg.png, K.meta): the network's generalization")
     ap.add_argument("--segmenters", default="classical,network")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--estimate", type=Path, default=None,
@@ -129,6 +174,21 @@ def main() -> None:
                          "from tools/train_segmenter.py; the shipped rules apply)")
     args = ap.parse_args()
     cv2.setNumThreads(2)
+    if args.frames is not None:
+        result = score_frames(args.frames, args.model)
+        a = result["all"]
+        print(f"network on {result['frames']} frames of {result['recordings']} unseen "
+              f"recordings: Dice {a['mean_dice_open']:.3f} over {a['open_frames']} open frames "
+              f"(per recording {a['mean_dice_per_recording']:.3f}, worst "
+              f"{a['worst_recording_dice']:.3f}, {len(a['recordings_below_0.5'])} below 0.5), "
+              f"closed empty {a['closed_predicted_empty']} of {a['closed_frames']}, "
+              f"{result['frames_per_s']:.1f} frames/s")
+        if args.json is not None:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(result, indent=1) + "\n")
+        return
+    if args.data is None:
+        raise SystemExit("give --data (a development split) or --frames (single frames)")
     kept = None
     if MODEL_TRAINED_ON_HOLDOUT and "network" in args.segmenters.split(","):
         source = args.estimate if args.estimate is not None else args.json

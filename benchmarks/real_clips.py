@@ -1,0 +1,162 @@
+"""The chain on real clips (extract -> analyze -> tune -> classify --tuned) over a folder of
+BAGLS clips with their `.meta` (the project's `bagls_clips_dev`: 64 clips of 30 frames).
+
+    python benchmarks/real_clips.py --clips /path/to/bagls_clips_dev \
+        [--tune clip99,clip432,...] [--budget 300] [--jsonl benchmarks/results/real_clips.jsonl]
+
+Per clip, one JSON line: the clinic's diagnosis, the exit code and first lines of each
+command, the gap's f0 and each channel's (fit, status against the gap), the flags, what is
+unavailable, and the time; for the clips given to `--tune` also tune's region and class
+probabilities and classify's. The last line is the summary: counts of refusals per
+command, flag counts, and the healthy false-alarm rate (a pathology above 0.8 on a clip
+the clinic calls healthy).
+
+Tune runs on a pixel clip with an assumed scale: the glottal length (the axis extract
+measured) is taken as `--glottal-length-cm` (default 1.5 cm; BAGLS gives no calibration),
+and with a small budget (`--budget` members, region on a 3-point grid of 2 iterations) so
+that a clip takes minutes, not the default's 7: the region and probabilities are those of
+that budget. Commands run in-process (Typer's CliRunner), one after the other.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import time
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from vfensemble.cli import app
+
+ENV = {"COLUMNS": "200"}
+HEALTHY = "healthy"
+FALSE_ALARM_P = 0.8
+
+
+def invoke(*args) -> tuple[int, str, str, float]:
+    t0 = time.perf_counter()
+    r = CliRunner().invoke(app, [str(a) for a in args], env=ENV)
+    return r.exit_code, r.stdout, r.stderr, time.perf_counter() - t0
+
+
+def probabilities(text: str) -> dict[str, float]:
+    """`paralysis 0.777, healthy 0.137, ...` in a line of tune's or classify's output."""
+    for line in text.splitlines():
+        pairs = re.findall(r"(healthy|nodule|polyp|paralysis) ([01]\.\d+)", line)
+        if len(pairs) >= 2:
+            return {k: float(v) for k, v in pairs}
+    return {}
+
+
+def run_clip(video: Path, work: Path, tune: bool, budget: int, length_cm: float) -> dict:
+    meta = json.loads(video.with_suffix(".meta").read_text())
+    row = {"clip": video.stem, "diagnosis": meta.get("Subject disorder status") or "",
+           "fs_hz": meta.get("Sampling rate (Hz)"), "camera": meta.get("Camera")}
+    out = work / video.stem
+    rc, so, se, dt = invoke("extract", video, "--out", out / "extract")
+    row["extract"] = {"rc": rc, "stdout": so.splitlines()[:1], "stderr": se.strip(), "s": dt}
+    if rc != 0:
+        return row
+    wave = out / "extract" / "waveforms.csv"
+    rc, so, se, dt = invoke("analyze", wave, "--out", out / "analyze")
+    row["analyze"] = {"rc": rc, "stdout": [ln for ln in so.splitlines()
+                                           if not ln.startswith(" ")][:12],
+                      "stderr": se.strip(), "s": dt}
+    if rc == 0:
+        feats = json.loads((out / "analyze" / "features.json").read_text())
+        agreement = feats.get("agreement") or {}
+        row["f0_gap_hz"] = feats["f0_hz"]
+        row["f0_gap_uncertainty_hz"] = feats["f0_uncertainty_hz"]
+        row["channels"] = {name: {"f0_hz": ch["f0_hz"],
+                                  **{k: v for k, v in agreement.get("channels", {})
+                                     .get(name, {}).items() if k in ("f0_fit_hz", "status")}}
+                           for name, ch in feats["channels"].items()}
+        row["medial_left_right"] = agreement.get("medial_left_right")
+        row["flags"] = feats["flags"]
+        row["unavailable"] = sorted(feats["unavailable"])
+        row["cycles"] = feats["cycles"]
+    if not tune:
+        return row
+    sidecar = json.loads((out / "extract" / "waveforms.json").read_text())
+    cm_per_px = length_cm / sidecar["axis"]["length_px"]
+    row["tune_cm_per_px"] = cm_per_px
+    rc, so, se, dt = invoke("tune", wave, "--cm-per-px", f"{cm_per_px:.6g}", "--budget",
+                            budget, "--region-grid", 3, "--region-iterations", 2,
+                            "--out", out / "tune")
+    row["tune"] = {"rc": rc, "stdout": so.splitlines()[:8], "stderr": se.strip(), "s": dt,
+                   "probabilities": probabilities(so)}
+    if rc == 0:
+        rc, so, se, dt = invoke("classify", "--tuned", out / "tune")
+        row["classify"] = {"rc": rc, "stdout": so.splitlines()[:4], "stderr": se.strip(),
+                           "s": dt, "probabilities": probabilities(so)}
+    return row
+
+
+def summary(rows: list[dict]) -> dict:
+    def refused(cmd):
+        return [r["clip"] for r in rows if cmd in r and r[cmd]["rc"] != 0]
+
+    analysed = [r for r in rows if "f0_gap_hz" in r]
+    flagged_channels = sum(ch.get("status") in ("half", "double", "disagrees")
+                           for r in analysed for ch in r["channels"].values())
+    medial = [r for r in analysed if r.get("medial_left_right")]
+    healthy_tuned = [r for r in rows if r["diagnosis"].strip().lower() == HEALTHY
+                     and r.get("classify", {}).get("probabilities")]
+    alarms = [r["clip"] for r in healthy_tuned
+              if any(p > FALSE_ALARM_P for k, p in r["classify"]["probabilities"].items()
+                     if k != "healthy")]
+    return {
+        "summary": True, "clips": len(rows),
+        "extract_refused": refused("extract"), "analyze_refused": refused("analyze"),
+        "tuned": sum("tune" in r for r in rows), "tune_refused": refused("tune"),
+        "classify_refused": refused("classify"),
+        "f0_unavailable": [r["clip"] for r in analysed if r["f0_gap_hz"] is None],
+        "f0_flagged_short": [r["clip"] for r in analysed
+                             if any(f.startswith("f0: ") for f in r["flags"])],
+        "channels_flagged": flagged_channels,
+        "clips_with_a_flagged_channel": sum(any(ch.get("status") in ("half", "double",
+                                                                     "disagrees")
+                                                for ch in r["channels"].values())
+                                            for r in analysed),
+        "medial_pairs_compared": len(medial),
+        "medial_pairs_flagged": [r["clip"] for r in medial
+                                 if not r["medial_left_right"]["agrees"]],
+        "healthy_tuned": len(healthy_tuned), "healthy_false_alarms": alarms,
+        "healthy_false_alarm_rate": (len(alarms) / len(healthy_tuned)
+                                     if healthy_tuned else None),
+        "seconds": {cmd: sum(r[cmd]["s"] for r in rows if cmd in r)
+                    for cmd in ("extract", "analyze", "tune", "classify")},
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--clips", type=Path, required=True)
+    ap.add_argument("--tune", default="", help="comma-separated clip stems to tune")
+    ap.add_argument("--budget", type=int, default=300)
+    ap.add_argument("--glottal-length-cm", type=float, default=1.5)
+    ap.add_argument("--work", type=Path, default=Path("recordings/real_clips"))
+    ap.add_argument("--jsonl", type=Path, default=Path("benchmarks/results/real_clips.jsonl"))
+    args = ap.parse_args()
+    to_tune = {s for s in args.tune.split(",") if s}
+    rows = []
+    for video in sorted(args.clips.glob("clip*.mp4"), key=lambda p: int(p.stem[4:])):
+        row = run_clip(video, args.work, video.stem in to_tune, args.budget,
+                       args.glottal_length_cm)
+        rows.append(row)
+        print(json.dumps({k: row.get(k) for k in ("clip", "diagnosis", "f0_gap_hz")}
+                         | {c: row[c]["rc"] for c in ("extract", "analyze", "tune",
+                                                      "classify") if c in row}), flush=True)
+    args.jsonl.parent.mkdir(parents=True, exist_ok=True)
+    with args.jsonl.open("w") as f:
+        for row in rows:
+            f.write(json.dumps(row) + "\n")
+        f.write(json.dumps(summary(rows) | {"tune_budget": args.budget,
+                                            "glottal_length_cm": args.glottal_length_cm,
+                                            "tuned_clips": sorted(to_tune)}) + "\n")
+
+
+if __name__ == "__main__":
+    main()
