@@ -1,5 +1,4 @@
-"""map.rrd: the maps of a sweep in their own coordinates, on a blueprint (issue 6 section 4,
-issue 10 section 5).
+"""map.rrd: the maps of a sweep in their own coordinates, on a blueprint.
 
 The plane is drawn in Q coordinates (x = Q_lr, y = Q_ap, in a 3-D view looking straight
 down: `_plane` module docstring), every cell a filled box at its (Q_lr, Q_ap) whose label
@@ -145,6 +144,7 @@ def _axes_frame(m) -> Frame:
                  unit_square=True)
 
 
+SUBJECT_RGB = (255, 255, 255)  # the thesis subjects: white, seen on the dark viewer and on cells
 TUNED_RGB = [(0, 114, 178), (213, 94, 0), (0, 158, 115), (204, 121, 167), (230, 159, 0)]
 
 
@@ -206,7 +206,7 @@ def write_maps_recording(path: str | Path, maps, members, *, regime_names: tuple
                    "classifier boundary")
         s = maps.subjects_inside()
         send_labelled_points(rec, "plane/overlay/subjects", frame, s["Q_lr"], s["Q_ap"],
-                             list(s["name"]), colors=[(0, 0, 0)])
+                             list(s["name"]), colors=[SUBJECT_RGB])
         _send_tuned(rec, frame, tuned or [])
         if maps.axes is not None:
             view_coordinates(rec, "axes")
