@@ -123,8 +123,9 @@ def analyze(wf: Waveform, *, window_ms: float | None = None, n_fft: int | None =
         `lr_ratio`, `unavailable` (feature -> why it could not be computed; those
         features are None; a channel's f0 is `<channel>.f0_hz`), `agreement` (short clips:
         each channel's fitted f0 and its status against the gap's, the medial left/right
-        pair; None otherwise) and `flags` (one line each). Keys starting with "_" hold arrays for the recording (window
-        slice, spectra, cycle boundaries) and are not part of features.json.
+        pair; None otherwise) and `flags` (one line each). Keys starting with "_" hold
+        arrays for the recording (window slice, spectra, cycle boundaries) and are not part
+        of features.json.
 
     Raises:
         WaveformError: A window that does not fit the file, or a waveform whose every
