@@ -39,7 +39,7 @@ def test_scalar_and_constant():
     assert np.isnan(f0c) and np.isinf(uncc)
 
 
-def test_a_waveform_with_too_few_cycles_is_refused_naming_file_and_channel():
+def test_a_waveform_with_too_few_cycles_is_refused_naming_the_file():
     import pytest
 
     from vfensemble.analysis.f0 import require_cycles
@@ -53,6 +53,6 @@ def test_a_waveform_with_too_few_cycles_is_refused_naming_file_and_channel():
     wf = Waveform(time_ms=1e3 * t, data=data, channels=chans, fs_hz=FS, units="cm",
                   source="clip", path="clip.csv")
     assert require_cycles(wf, 1.25) == pytest.approx(2.1, rel=0.02)
-    with pytest.raises(WaveformError, match=r"clip.csv: column right_dorsal, rows 1-30: "
-                                            r"fewer than 3 cycles"):
+    with pytest.raises(WaveformError, match=r"clip.csv: rows 1-30: the total glottal gap "
+                                            r"holds fewer than 3 cycles"):
         require_cycles(wf, 3.0)

@@ -128,26 +128,30 @@ def short_clip_f0(x: np.ndarray, fs_hz: float, fmin_hz: float = 50.0,
 
 
 def require_cycles(wf: Waveform, min_cycles: float) -> float:
-    """The number of cycles of `wf`'s fundamental (short-clip f0 of the channel with the
-    largest excursion, over at most its first 512 samples), at least `min_cycles`.
+    """The number of cycles of `wf`'s fundamental, at least `min_cycles`: the short-clip f0
+    of the total glottal gap (right edges minus left edges, the signal the clip's f0 is
+    measured on; one edge that barely moves or is mis-segmented does not decide it), over
+    at most its first 512 samples.
 
     Raises:
-        WaveformError: Fewer than `min_cycles` cycles (naming the file, the channel and the
-            f0 found), or fewer than 8 samples (the f0 fit needs 8).
+        WaveformError: Fewer than `min_cycles` cycles (naming the file's rows and the f0
+            found), or fewer than 8 samples (the f0 fit needs 8).
     """
     data, fs_hz = wf.data, wf.fs_hz
     where = wf.path or wf.source
-    i = int(np.argmax(np.ptp(data, axis=0)))
-    x = data[:, i]
-    n = x.size
+    n = data.shape[0]
     if n < 8:
         raise WaveformError(f"{where}: column time_ms, row {n}: only {n} rows (need 8)")
+    half = len(wf.channels) // 2
+    x = data[:, half:].sum(axis=1) - data[:, :half].sum(axis=1)
+    if np.ptp(x) <= 1e-12 * max(float(np.abs(x).max()), 1e-300):
+        x = data[:, int(np.argmax(np.ptp(data, axis=0)))]  # a gap held constant: one edge
     # The f0 fit needs only a few cycles: at most the first 512 samples keep it cheap.
     f0, _ = short_clip_f0(x[: min(n, 512)], fs_hz, fmin_hz=min(50.0, 0.25 * fs_hz),
                           fmax_hz=0.45 * fs_hz)
     cycles = float(f0 * n / fs_hz) if np.isfinite(f0) else 0.0
     if cycles < min_cycles:
-        raise WaveformError(f"{where}: column {wf.channels[i]}, rows 1-{n}: fewer than "
-                            f"{min_cycles:g} cycles (f0 ≈ {f0:.4g} Hz over "
+        raise WaveformError(f"{where}: rows 1-{n}: the total glottal gap holds fewer than "
+                            f"{min_cycles:g} cycles ({cycles:.2f} of f0 ≈ {f0:.4g} Hz over "
                             f"{1e3 * n / fs_hz:.4g} ms)")
     return cycles
