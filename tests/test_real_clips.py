@@ -1,6 +1,6 @@
 """Real clinical clips through the chain (extract -> analyze): a glottis that stays open is
 not refused, a clip of one cycle or less says what it cannot give, and a channel whose f0
-disagrees with the glottal gap's is flagged instead of printed as a measurement. Three
+disagrees with the glottal gap's is flagged instead of printed as a measurement. Four
 clips of the project's BAGLS clip set (datasets/bagls_clips/README.md)."""
 
 import json
@@ -20,7 +20,7 @@ def analysed(tmp_path_factory):
     """extract then analyze each clip: {clip: (extract result, analyze result, features)}."""
     base = tmp_path_factory.mktemp("real")
     out = {}
-    for clip in ("clip365", "clip373", "clip279"):
+    for clip in ("clip365", "clip373", "clip279", "clip382"):
         ex = CliRunner().invoke(app, ["extract", str(CLIPS / f"{clip}.mp4"), "--out",
                                       str(base / clip)], env=ENV)
         assert ex.exit_code == 0, (clip, ex.output)
@@ -71,3 +71,16 @@ def test_disagreeing_channels_are_flagged_the_others_kept(analysed):
             assert f == pytest.approx(feats["f0_hz"], rel=0.05)
     assert agreement["medial_left_right"]["agrees"]
     assert sum(ln.startswith("flag: ") for ln in an.stdout.splitlines()) == 2
+
+
+def test_a_gap_f0_no_edge_confirms_is_not_a_measurement(analysed):
+    """clip382 (a small slit open throughout, barely moving: darkness 0.55, temporal
+    contrast 1.29): extracted; the gap's fit lands at about 1390 Hz, where none of the six
+    edges' own fits is (50-1297 Hz): f0 is unavailable with that reason, and so are the cycle
+    metrics it would delimit."""
+    ex, an, feats = analysed["clip382"]
+    assert ex.stdout.startswith("30 frames at 4000 Hz, 30 open")
+    assert feats["f0_hz"] is None and not feats["agreement"]["confirmed"]
+    assert "no edge's own fit agrees with the glottal gap's" in feats["unavailable"]["f0_hz"]
+    assert feats["cycles"] == 0 and feats["unavailable"]["cycle_metrics"]
+    assert "f0 unavailable: no edge's own fit" in an.stdout

@@ -35,6 +35,9 @@ together): a channel's f0 is compared with the glottal gap's; one that differs b
 table (the fitted value stays under `agreement`), and so is a medial left/right pair whose
 f0 differ by more than 5 % of the gap's (flagged; a real left/right frequency difference
 and a segmentation fault look alike on 1-3 cycles). Flags are one line each under `flags`.
+When no edge's own fit (not even one too short to be a measurement) lands within 5 % of the
+gap's f0, the gap's fit follows noise, not the folds (a glottis that barely moves): f0 is
+null with that reason.
 Every error names the file that was passed (`Waveform.path`).
 """
 
@@ -191,6 +194,15 @@ def analyze(wf: Waveform, *, window_ms: float | None = None, n_fft: int | None =
                          "more than 5 %")
         agreement = _channel_agreement(wf.channels, channels, f0, f_ch, n_s, fs, constant,
                                        unavailable, flags)
+        fits = [e["f0_fit_hz"] for e in agreement["channels"].values()]
+        if np.isfinite(f0) and len(fits) >= 2 and not agreement["confirmed"]:
+            # No edge vibrates at the gap's frequency: the gap's fit follows noise (a glottis
+            # that barely moves, or a segmentation that jitters), not the folds.
+            unavailable["f0_hz"] = (
+                f"no edge's own fit agrees with the glottal gap's {f0:.4g} Hz within "
+                f"{100 * AGREEMENT_TOLERANCE:g} % (they give {min(fits):.4g}-{max(fits):.4g} "
+                "Hz): the gap's fit is not a measurement of the folds' vibration")
+            f0 = f0_unc = float("nan")
     else:
         cm = cycle_metrics(x, fs, wf.channels, closed_fraction=closed_fraction, n_fft=n_fft,
                            window=window, fmin_hz=fmin_hz)
@@ -216,6 +228,11 @@ def analyze(wf: Waveform, *, window_ms: float | None = None, n_fft: int | None =
         segments[seg] = {k: (v if isinstance(v, int) else _num(v)) for k, v in vals.items()}
         if short:
             segments[seg]["phase_lr_deg"] = segments[seg]["amplitude_ratio_lr"] = None
+    if short and "f0_hz" in unavailable:
+        # Cycles are delimited with the gap's f0: without it there is no cycle to measure.
+        b = b[:0]
+        segments = {seg: {k: (0 if k == "cycles" else None) for k in vals}
+                    for seg, vals in segments.items()}
     for i in np.flatnonzero(constant):  # a segment with an immobile edge has no cycle metrics
         seg = wf.channels[i].split("_", 1)[1]
         segments[seg] = {k: (0 if k == "cycles" else None) for k in segments[seg]}
@@ -319,8 +336,13 @@ def _channel_agreement(names: list[str], channels: dict[str, dict[str, float | N
                          f"gap's f0 (tolerance {100 * tol:g} %): a left/right frequency "
                          "difference or a segmentation fault, which 1-3 cycles cannot tell "
                          "apart")
+    # The gap's f0 is confirmed when some edge's own fit (even one too short to be a
+    # measurement by itself) lands within the tolerance of it.
+    confirmed = any(abs(e["f0_fit_hz"] / f_ref - 1.0) <= tol for e in per.values()
+                    ) if np.isfinite(f_ref) else False
     return {"reference": "short-clip fit of the total glottal gap", "reference_hz": _num(f_ref),
-            "tolerance": tol, "channels": per, "medial_left_right": medial}
+            "tolerance": tol, "confirmed": confirmed, "channels": per,
+            "medial_left_right": medial}
 
 
 def summary_line(features: dict[str, Any], path: str) -> str:
