@@ -54,7 +54,7 @@ def tune_both(wf, budget: int, seed: int) -> dict:
     """Global search from the nominal set with the body moving and with it fixed:
     body -> the final report's J, error variables and wall time (s)."""
     from vfensemble import tune
-    from vfensemble.params import nominal
+    from vfensemble.model.params import nominal
 
     out = {}
     for body in ("moving", "fixed"):
@@ -103,8 +103,8 @@ def truth_j(kind: str, name: str) -> float:
     """J of a twin's generating set, judged as the final report judges a tuned set (fine
     lengths, default tolerances and time weight): the floor the 1 px camera noise and the
     twins' finer RK4 step leave; NaN for a clip."""
-    from vfensemble.ensemble import Ensemble
-    from vfensemble.params import subject
+    from vfensemble.model.ensemble import Ensemble
+    from vfensemble.model.params import subject
     from vfensemble.tuning.objective import FINE, Objective, Tolerances, Tracker
     from vfensemble.tuning.twins import fixed_body_set
 

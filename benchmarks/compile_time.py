@@ -25,7 +25,7 @@ import numpy as np
 
 def chain(n: int):
     """The nominal cover split into n segments (after Wong et al. 1991 for n = 5)."""
-    from vfensemble.params import ParameterSet, nominal
+    from vfensemble.model.params import ParameterSet, nominal
 
     nom = nominal()
 
@@ -55,9 +55,9 @@ def main() -> None:
     a = ap.parse_args()
     os.environ["VFENSEMBLE_CACHE"] = tempfile.mkdtemp(prefix="vf-compile-")
     import vfensemble.kernels as kernels
-    from vfensemble.ensemble import Ensemble
     from vfensemble.io import write_json_atomic
-    from vfensemble.simulate import initial_state
+    from vfensemble.model.ensemble import Ensemble
+    from vfensemble.run.simulate import initial_state
 
     kernels.init()
     limit = kernels.UNROLL_MAX_N
@@ -81,8 +81,8 @@ def main() -> None:
             s = run(Ensemble.from_sets([chain(n)]), n, kind, 10)
             res["compile_s"].append({"kernel": kind, "n": n, "seconds": s})
             print(f"{kind:>8} n={n:<3} first call {s:7.1f} s", flush=True)
-    from vfensemble.bench import bench_ensemble
-    from vfensemble.params import preset
+    from vfensemble.model.params import preset
+    from vfensemble.run.bench import bench_ensemble
 
     rng = np.random.default_rng(0)
     for n in (1, 3, 5):  # n = 3: the bench's members; n = 1 (the three-mass model) and 5 (a

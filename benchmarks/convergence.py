@@ -23,10 +23,10 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from vfensemble.analysis.spectra import interpolated_fft
-from vfensemble.ensemble import Ensemble
-from vfensemble.params import nominal, subject
-from vfensemble.reference import Reference
-from vfensemble.simulate import initial_state, simulate
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import nominal, subject
+from vfensemble.model.reference import Reference
+from vfensemble.run.simulate import initial_state, simulate
 
 DTS = (0.02, 0.01, 0.005, 0.0025, 0.001)
 FS = 2000.0

@@ -42,8 +42,8 @@ import numpy as np
 
 from vfensemble.analysis.regimes import classify_regimes
 from vfensemble.kernels import StateLayout
-from vfensemble.params import ParameterSet, nominal
-from vfensemble.simulate import simulate
+from vfensemble.model.params import ParameterSet, nominal
+from vfensemble.run.simulate import simulate
 
 FIGURE_CM = {"ventral": (-0.05, 0.15), "medial": (-0.05, 0.20), "dorsal": (0.0, 0.15),
              "body": (0.285, 0.32)}

@@ -25,11 +25,11 @@ import numpy as np
 from compile_time import chain
 
 import vfensemble.kernels as kernels
-from vfensemble import yardstick as ys
-from vfensemble.ensemble import Ensemble
 from vfensemble.io import write_json_atomic
 from vfensemble.kernels import StateLayout, init
-from vfensemble.simulate import initial_state
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.run import yardstick as ys
+from vfensemble.run.simulate import initial_state
 
 
 def ensemble(n: int, members: int) -> Ensemble:

@@ -20,9 +20,9 @@ import time
 import numpy as np
 from scipy.optimize import least_squares
 
-from vfensemble.ensemble import Ensemble
 from vfensemble.kernels import init
-from vfensemble.params import subject
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import subject
 from vfensemble.tuning.global_search import objective_residuals, polish
 from vfensemble.tuning.objective import SETTLED, BudgetExhausted, Objective, Tolerances, Tracker
 from vfensemble.tuning.optimizers import FD_STEP, LMResult, Residuals

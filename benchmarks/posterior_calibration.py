@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vfensemble.classify import CANONICAL_CLASSES, default_classifier
 from vfensemble.io import write_json_atomic
+from vfensemble.plane.classify import CANONICAL_CLASSES, default_classifier
 from vfensemble.posterior import load_estimator, posterior
 from vfensemble.posterior.estimator import credibility, hdr_threshold
 from vfensemble.posterior.observe import FEATURES
@@ -93,9 +93,9 @@ def class_scores(probs: np.ndarray, truth: np.ndarray, base: np.ndarray) -> dict
 def lookalike_waveforms(out: Path) -> Path:
     """Twins (`twins.make_twin`, seed 2012 + index) of the look-alike sets, written to `out`
     with their true (Q_lr, Q_ap) in the sidecar."""
-    from vfensemble.asymmetry import asymmetry_factors
     from vfensemble.data import SYNTHETIC
-    from vfensemble.params import load_toml
+    from vfensemble.model.params import load_toml
+    from vfensemble.plane.asymmetry import asymmetry_factors
     from vfensemble.tuning.twins import make_twin
     from vfensemble.waveform import write_waveform
 
@@ -119,8 +119,8 @@ def twins(est, folder: Path, region_rows: dict[str, dict] | None) -> list[dict]:
         if "Q_lr" in meta:
             q_true = (meta["Q_lr"], meta["Q_ap"])
         else:
-            from vfensemble.asymmetry import asymmetry_factors
-            from vfensemble.params import subject
+            from vfensemble.model.params import subject
+            from vfensemble.plane.asymmetry import asymmetry_factors
 
             f = asymmetry_factors(subject(csv.stem))
             q_true = (float(f["Q_lr"]), float(f["Q_ap"]))
@@ -209,7 +209,7 @@ def prior_figure(sweep: Path, path: Path) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vfensemble.classify import CLASS_COLORS
+    from vfensemble.plane.classify import CLASS_COLORS
     from vfensemble.sweep.run import read_members
 
     df = read_members(sweep)

@@ -11,8 +11,8 @@ import argparse
 import numpy as np
 
 from vfensemble.analysis.regimes import classify_regimes, first_harmonics
-from vfensemble.params import nominal, subject, subject_ids
-from vfensemble.simulate import simulate
+from vfensemble.model.params import nominal, subject, subject_ids
+from vfensemble.run.simulate import simulate
 
 
 def main() -> None:

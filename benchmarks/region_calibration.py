@@ -16,9 +16,9 @@ import argparse
 import json
 import time
 
-from vfensemble.ensemble import Ensemble
 from vfensemble.kernels import init
-from vfensemble.params import ParameterSet, nominal, params_from_mapping
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import ParameterSet, nominal, params_from_mapping
 from vfensemble.tuning.objective import Objective, Tracker
 from vfensemble.tuning.scoring import FINE, SETTLED, Tolerances
 from vfensemble.tuning.spec import RegionSpec

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 
 import vfensemble.kernels as kernels
-from vfensemble.bench import bench_ensemble
 from vfensemble.io import write_json_atomic
-from vfensemble.simulate import initial_state
+from vfensemble.run.bench import bench_ensemble
+from vfensemble.run.simulate import initial_state
 
 
 def timed(ens, y0, steps: int, sliced: bool) -> tuple[float, int]:

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from vfensemble.analysis.regimes import REGIMES, classify_regimes
-from vfensemble.params import preset
-from vfensemble.simulate import simulate
+from vfensemble.model.params import preset
+from vfensemble.run.simulate import simulate
 
 Q_VALUES = np.round(np.arange(0.30, 1.0001, 0.02), 3)
 PS_VALUES = (0.004, 0.006, 0.008, 0.010, 0.012, 0.016, 0.020)  # g/(cm·ms²)

@@ -21,7 +21,7 @@ import json
 import time
 
 from vfensemble.kernels import init
-from vfensemble.params import nominal, subject, subject_ids
+from vfensemble.model.params import nominal, subject, subject_ids
 from vfensemble.tuning.tune import tune
 from vfensemble.tuning.twins import SYNTHETIC_DIR
 from vfensemble.waveform import read_waveform
@@ -38,8 +38,8 @@ def main() -> None:
     ap.add_argument("--json", default=None, help="append one JSON line per tune here")
     args = ap.parse_args()
     init("cpu")
-    from vfensemble.asymmetry import asymmetry_factors
-    from vfensemble.ensemble import Ensemble
+    from vfensemble.model.ensemble import Ensemble
+    from vfensemble.plane.asymmetry import asymmetry_factors
     from vfensemble.tuning.objective import Objective, Tolerances, Tracker
 
     print("subject method members wall_s f_err_hz h_err_max_cm A_err_max_cm met "

@@ -5,7 +5,7 @@ checks that both integrators agree (edges within 1e-12 cm on the first 8 members
 first 50 ms), then times the kernel (its default form: members in SIMD lanes), its
 one-member-per-iteration form, that form's shared-constants variant (every constant but m and
 k read from member 0, as the C code shares them) and the C code interleaved, `--repeats` times
-per size, and reports medians of the per-repeat ratios (`vfensemble.yardstick.compare`).
+per size, and reports medians of the per-repeat ratios (`vfensemble.run.yardstick.compare`).
 
 Usage: python benchmarks/yardstick.py [DIR] [--sizes 1000,10000] [--steps 28000]
        [--repeats 3] [--threads T] [--out benchmarks/results] [--name yardstick.json]
@@ -19,7 +19,7 @@ from pathlib import Path
 
 from vfensemble.io import write_json_atomic
 from vfensemble.kernels import init
-from vfensemble.yardstick import N_STEPS, compare, format_compare
+from vfensemble.run.yardstick import N_STEPS, compare, format_compare
 
 
 def main() -> None:

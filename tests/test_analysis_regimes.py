@@ -54,8 +54,8 @@ def test_vectorized_chunks_agree():
 @pytest.fixture(scope="module")
 def model_runs():
     pytest.importorskip("taichi")
-    from vfensemble.params import nominal, preset
-    from vfensemble.simulate import simulate
+    from vfensemble.model.params import nominal, preset
+    from vfensemble.run.simulate import simulate
 
     sets = {
         "seg": nominal(aero="segment"),
@@ -97,8 +97,8 @@ def test_two_mass_unlocked_folds_at_q03_ps0015():
     needs ~0.5 s to leave its start transient there (at 280 ms it still looks locked), so
     this run is 1 s long and the regime is judged on its last 256 ms."""
     pytest.importorskip("taichi")
-    from vfensemble.params import preset
-    from vfensemble.simulate import simulate
+    from vfensemble.model.params import preset
+    from vfensemble.run.simulate import simulate
 
     res = simulate(preset("two-mass-c-g", q=0.3, Ps=0.015), duration_ms=1000, fs_hz=FS)
     reg = classify_regimes(res.edges[:, -512:], FS, diverged=res.diverged)
@@ -175,8 +175,8 @@ def test_shipped_noisy_twins():
 @pytest.fixture(scope="module")
 def global_runs():
     pytest.importorskip("taichi")
-    from vfensemble.params import nominal, subject
-    from vfensemble.simulate import simulate
+    from vfensemble.model.params import nominal, subject
+    from vfensemble.run.simulate import simulate
 
     names = ["nominal", "H1", "U4", "H2", "N4"]
     sets = [nominal(aero="global")] + [subject(s) for s in names[1:]]
@@ -208,8 +208,8 @@ def test_sampling_wobble_sets_are_periodic_when_finely_sampled():
     7-12 % of the peak-to-peak), periodic at 20 kHz (< 0.5 %) and their 1 px twins periodic:
     the noise-robust verdict on the twins is the orbit's."""
     pytest.importorskip("taichi")
-    from vfensemble.params import subject
-    from vfensemble.simulate import simulate
+    from vfensemble.model.params import subject
+    from vfensemble.run.simulate import simulate
     from vfensemble.tuning.twins import SYNTHETIC_DIR
     from vfensemble.waveform import read_waveform
 
@@ -226,9 +226,9 @@ def test_sampling_wobble_sets_are_periodic_when_finely_sampled():
 
 def test_summary_of_short_runs_marks_the_regime_unavailable():
     pytest.importorskip("taichi")
-    from vfensemble.params import subject
-    from vfensemble.simulate import simulate
-    from vfensemble.summary import summarize
+    from vfensemble.model.params import subject
+    from vfensemble.run.simulate import simulate
+    from vfensemble.run.summary import summarize
 
     for duration in (1.0, 5.0, 20.0):
         s = summarize(simulate(subject("H1"), duration_ms=duration, fs_hz=FS), 0)

@@ -6,17 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vfensemble.asymmetry import (
-    FACTOR_NAMES,
-    ap_factor,
-    asymmetry_factors,
-    factor_rows,
-    factors_from_arrays,
-    lr_factor,
-)
-from vfensemble.ensemble import Ensemble
 from vfensemble.errors import ParameterError
-from vfensemble.params import (
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import (
     DATASETS,
     apply_q,
     nominal,
@@ -24,6 +16,14 @@ from vfensemble.params import (
     read_subjects,
     subject,
     subject_ids,
+)
+from vfensemble.plane.asymmetry import (
+    FACTOR_NAMES,
+    ap_factor,
+    asymmetry_factors,
+    factor_rows,
+    factors_from_arrays,
+    lr_factor,
 )
 
 TABLE = pd.read_csv(DATASETS / "wei2012" / "table_5_1.csv").set_index("subject")
@@ -165,8 +165,8 @@ def test_random_ensemble_matches_the_definitions_literally():
 
 
 def test_fold_sides_say_which_fold_carries_the_asymmetry():
-    from vfensemble.asymmetry import fold_sides
-    from vfensemble.params import subject
+    from vfensemble.model.params import subject
+    from vfensemble.plane.asymmetry import fold_sides
 
     # U4: the right fold's stiffness is 0.6 of the left's at (almost) equal mass; P1: the
     # right fold is the heavier (ventral cover mass 1.5 ×). Q_lr is 1.667 and 1.167 either

@@ -6,7 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vfensemble.classify import (
+from vfensemble.errors import VfError
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import apply_q, nominal, read_subjects, subject
+from vfensemble.plane.classify import (
     ClassifierError,
     PlaneClassifier,
     classify,
@@ -14,9 +17,6 @@ from vfensemble.classify import (
     read_points_csv,
     subject_points,
 )
-from vfensemble.ensemble import Ensemble
-from vfensemble.errors import VfError
-from vfensemble.params import apply_q, nominal, read_subjects, subject
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from vfensemble.classify import default_classifier
 from vfensemble.cli import app
-from vfensemble.params import DATASETS, apply_q, nominal, subject, to_toml
+from vfensemble.model.params import DATASETS, apply_q, nominal, subject, to_toml
+from vfensemble.plane.classify import default_classifier
 
 runner = CliRunner()
 ENV = {"COLUMNS": "120"}
@@ -161,7 +161,7 @@ def test_classify_says_when_it_extrapolates(tmp_path):
 
 
 def _tune_result(d, ps, reached: bool, stage: str = "final", q=None):
-    from vfensemble.asymmetry import asymmetry_factors
+    from vfensemble.plane.asymmetry import asymmetry_factors
 
     d.mkdir()
     (d / "params.toml").write_text(to_toml(ps, info={"stage": stage, "objective": 0.3}))

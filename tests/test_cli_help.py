@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from vfensemble.cli import app
-from vfensemble.simulate import DEFAULT_DT_MS
+from vfensemble.run.simulate import DEFAULT_DT_MS
 
 COMMANDS = ("simulate", "analyze", "tune", "extract", "classify", "asymmetry", "map", "sweep",
             "bench", "review", "inspect")

@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from vfensemble.cli import app
-from vfensemble.params import load_toml
+from vfensemble.model.params import load_toml
 from vfensemble.recording import read_recording, read_scalars
 from vfensemble.tuning.twins import SYNTHETIC_DIR
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vfensemble.ensemble import Ensemble
-from vfensemble.params import subject, subject_ids
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import subject, subject_ids
 from vfensemble.tuning.objective import FINE, Objective, Tolerances, Tracker
 from vfensemble.tuning.twins import FIXED_BODY_DIR, fixed_body_set, make_twin, pixel_cm, sustains
 from vfensemble.waveform import read_waveform

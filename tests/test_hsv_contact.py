@@ -9,8 +9,8 @@ from scipy.interpolate import PchipInterpolator
 
 from vfensemble.hsv import extract
 from vfensemble.kernels import init
-from vfensemble.params import subject
-from vfensemble.simulate import simulate
+from vfensemble.model.params import subject
+from vfensemble.run.simulate import simulate
 from vfensemble.tuning.twins import pixel_cm
 
 FS_HZ = 4000.0

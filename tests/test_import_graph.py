@@ -117,7 +117,7 @@ def test_every_module_imports(module):
 
 
 def test_the_import_graph_has_no_cycle():
-    assert len(EDGES) > 80 and EDGES["vfensemble.ensemble"] >= {"vfensemble.params"}
+    assert len(EDGES) > 80 and EDGES["vfensemble.model.ensemble"] >= {"vfensemble.model.params"}
     assert cycles(EDGES) == []
 
 

@@ -11,8 +11,8 @@ import time
 import numpy as np
 
 from vfensemble.kernels import run_chunk
-from vfensemble.params import nominal
-from vfensemble.simulate import initial_state, simulate
+from vfensemble.model.params import nominal
+from vfensemble.run.simulate import initial_state, simulate
 
 
 def _threads(pid: int) -> int:
@@ -80,7 +80,7 @@ def test_divergence_across_slices_is_flagged_once(monkeypatch):
 
     bad = nominal().replace(m=np.full((2, 2, 3), 1e-6), k=np.full((2, 2, 3), 1e-6),
                             kappa=np.zeros((2, 2, 4)), kappa_s=np.zeros((2, 3)), Ps=50.0)
-    from vfensemble.ensemble import Ensemble
+    from vfensemble.model.ensemble import Ensemble
 
     ens = Ensemble.from_sets([nominal(), bad])
     y0 = initial_state(ens)

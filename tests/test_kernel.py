@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from vfensemble.ensemble import Ensemble
 from vfensemble.kernels import StateLayout, build
 from vfensemble.kernels.target import current as current_target
-from vfensemble.params import nominal, preset, subject
-from vfensemble.reference import Reference
-from vfensemble.simulate import initial_state, simulate
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import nominal, preset, subject
+from vfensemble.model.reference import Reference
+from vfensemble.run.simulate import initial_state, simulate
 
 
 def five_segments():
     """An n = 5 chain (after Wong et al. 1991): the nominal cover split over five segments."""
-    from vfensemble.params import ParameterSet
+    from vfensemble.model.params import ParameterSet
 
     n, nom = 5, nominal()
 

@@ -56,8 +56,8 @@ PROBE = textwrap.dedent("""
     import numpy as np
     from vfensemble.kernels import init
     from vfensemble.kernels.target import current
-    from vfensemble.simulate import simulate
-    from vfensemble.params import nominal
+    from vfensemble.run.simulate import simulate
+    from vfensemble.model.params import nominal
     init("cpu", 1)
     simulate(nominal(), duration_ms=1.0)  # compiles and runs the default (lanes) kernel
     code = b""

@@ -9,9 +9,9 @@ from typer.testing import CliRunner
 import vfensemble.kernels as kernels
 from vfensemble import progress
 from vfensemble.cli import app
-from vfensemble.ensemble import Ensemble
-from vfensemble.params import nominal
-from vfensemble.simulate import initial_state
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import nominal
+from vfensemble.run.simulate import initial_state
 
 
 def test_the_estimate_comes_once_from_a_launch_after_the_compiling_one(monkeypatch):

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from vfensemble.analysis.regimes import REGIMES
-from vfensemble.classify import default_classifier
+from vfensemble.plane.classify import default_classifier
 from vfensemble.recording import read_recording
 from vfensemble.recording.maps import write_maps_recording
 from vfensemble.sweep import spec_from_mapping

@@ -1,5 +1,5 @@
 """The one-mass model of Flanagan & Landgraf (1968) against its onset condition
-(vfensemble/one_mass.py)."""
+(vfensemble/model/one_mass.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from vfensemble.errors import ParameterError
-from vfensemble.one_mass import OneMass, onset_damping, simulate_one_mass
+from vfensemble.model.one_mass import OneMass, onset_damping, simulate_one_mass
 
 
 def _growth(p: OneMass, duration_ms: float = 400.0) -> float:

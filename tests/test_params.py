@@ -6,9 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vfensemble.ensemble import Ensemble
 from vfensemble.errors import ParameterError
-from vfensemble.params import (
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import (
     ParameterSet,
     apply_q,
     layout,
@@ -207,7 +207,7 @@ def test_every_shipped_set_is_plausible():
     """The refusal bounds lie outside every preset and subject (none warns either)."""
     import warnings
 
-    from vfensemble.params import PRESETS, check_plausible
+    from vfensemble.model.params import PRESETS, check_plausible
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -277,7 +277,7 @@ def test_mirrored_swaps_folds():
 
 def test_public_api_names_resolve():
     import vfensemble
-    import vfensemble.classify  # noqa: F401  (a loaded submodule must not shadow an export)
+    import vfensemble.plane.classify  # noqa: F401  (a loaded submodule must not shadow an export)
     import vfensemble.sweep  # noqa: F401
 
     for name in vfensemble.__all__:

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from vfensemble.errors import ParameterError
-from vfensemble.params import nominal
-from vfensemble.simulate import chunk_size, iter_chunks, simulate, step_plan
+from vfensemble.model.params import nominal
+from vfensemble.run.simulate import chunk_size, iter_chunks, simulate, step_plan
 
 
 def test_chunks_respect_the_budget():

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from vfensemble.analysis.regimes import classify_regimes, first_harmonics
-from vfensemble.simulate import simulate
+from vfensemble.run.simulate import simulate
 from vfensemble.sweep import (
     SweepError,
     read_members,

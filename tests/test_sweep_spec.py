@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vfensemble.asymmetry import asymmetry_factors
 from vfensemble.data import SWEEPS
 from vfensemble.errors import SpecError
-from vfensemble.params import apply_q, nominal
+from vfensemble.model.params import apply_q, nominal
+from vfensemble.plane.asymmetry import asymmetry_factors
 from vfensemble.sweep import axis_points, load_spec, shard_members, spec_from_mapping
 
 DEFAULT = SWEEPS / "default.toml"

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from vfensemble.analysis import error_variables
-from vfensemble.ensemble import Ensemble
-from vfensemble.params import nominal, subject
-from vfensemble.simulate import simulate
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import nominal, subject
+from vfensemble.run.simulate import simulate
 from vfensemble.tuning.objective import FINE, PEAK_FRACTION, Objective, Tolerances, Tracker
 from vfensemble.tuning.tune import tune
 from vfensemble.tuning.twins import SYNTHETIC_DIR

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vfensemble.params import nominal
+from vfensemble.model.params import nominal
 from vfensemble.tuning.objective import Tracker
 from vfensemble.tuning.space import reflect, space
 from vfensemble.tuning.spec import FitSpec, SearchSpec

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vfensemble.asymmetry import asymmetry_factors
-from vfensemble.ensemble import Ensemble
-from vfensemble.params import load_toml, subject
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import load_toml, subject
+from vfensemble.plane.asymmetry import asymmetry_factors
 from vfensemble.tuning.objective import FINE, SETTLED, Objective, Tolerances, Tracker
 from vfensemble.tuning.twins import SYNTHETIC_DIR
 from vfensemble.waveform import read_waveform

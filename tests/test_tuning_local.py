@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vfensemble.ensemble import Ensemble
-from vfensemble.params import nominal, subject
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import nominal, subject
 from vfensemble.tuning.global_search import polish
 from vfensemble.tuning.objective import SETTLED, Objective, Tolerances, Tracker, pixel_cm_of
 from vfensemble.tuning.space import WIDE_DIMENSIONS, space

@@ -12,8 +12,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vfensemble.ensemble import Ensemble
 from vfensemble.errors import SpecError
+from vfensemble.model.ensemble import Ensemble
 from vfensemble.tuning.objective import Objective, Tracker
 from vfensemble.tuning.region import down_to_symmetry, grid, profile_region
 from vfensemble.tuning.region_result import (

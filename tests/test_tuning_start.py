@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vfensemble.ensemble import Ensemble
-from vfensemble.params import nominal, subject, subject_ids
+from vfensemble.model.ensemble import Ensemble
+from vfensemble.model.params import nominal, subject, subject_ids
 from vfensemble.tuning.objective import (
     FINE,
     SETTLED,

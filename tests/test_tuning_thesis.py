@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from vfensemble.params import nominal, subject
+from vfensemble.model.params import nominal, subject
 from vfensemble.tuning.objective import Tolerances
 from vfensemble.tuning.tune import tune
 from vfensemble.tuning.twins import SYNTHETIC_DIR, make_twin, pixel_cm
@@ -35,7 +35,7 @@ def test_h1_twin_from_nominal_meets_the_thesis_tolerances(h1_tuned):
 
 
 def test_objective_of_the_generating_set_is_at_the_noise_floor(h1_tuned):
-    from vfensemble.ensemble import Ensemble
+    from vfensemble.model.ensemble import Ensemble
     from vfensemble.tuning.objective import FINE, Objective, Tracker
 
     wf = read_waveform(SYNTHETIC_DIR / "H1.csv")
@@ -69,7 +69,7 @@ def test_tolerances_must_be_positive():
 
 @pytest.fixture(scope="module")
 def h1_fine_from_eq_5_7():
-    from vfensemble.params import DATASETS
+    from vfensemble.model.params import DATASETS
     from vfensemble.tuning.objective import Tracker
     from vfensemble.tuning.thesis import fine_stage
 
@@ -79,7 +79,7 @@ def h1_fine_from_eq_5_7():
 
 
 def _errors(wf, sets):
-    from vfensemble.ensemble import Ensemble
+    from vfensemble.model.ensemble import Ensemble
     from vfensemble.tuning.objective import FINE, Objective, Tracker
 
     ev = Objective(wf, FINE, Tolerances(), Tracker())(Ensemble.from_sets(sets))

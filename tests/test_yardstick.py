@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from vfensemble import yardstick as ys
 from vfensemble.cli import app
+from vfensemble.run import yardstick as ys
 
 ROOT = Path(__file__).resolve().parent.parent
 CANDIDATES = [Path(os.environ["VFENSEMBLE_YARDSTICK"])] if os.environ.get(

@@ -36,9 +36,9 @@ def asymmetry(
 
 def subject_rows(errata: bool = True) -> list[dict]:
     """One row per Wei subject (vectorized over the subjects.csv ensemble)."""
-    from ..asymmetry import asymmetry_factors
-    from ..ensemble import Ensemble
-    from ..params import read_subjects
+    from ..model.ensemble import Ensemble
+    from ..model.params import read_subjects
+    from ..plane.asymmetry import asymmetry_factors
 
     df = read_subjects(errata=errata)
     q = asymmetry_factors(Ensemble.from_factors(df))
@@ -48,8 +48,8 @@ def subject_rows(errata: bool = True) -> list[dict]:
 
 def file_rows(files: list[Path]) -> list[dict]:
     """One row per TOML file; every file is read (and validated) before any output."""
-    from ..asymmetry import asymmetry_factors
-    from ..params import load_toml
+    from ..model.params import load_toml
+    from ..plane.asymmetry import asymmetry_factors
 
     rows = []
     for path in files:

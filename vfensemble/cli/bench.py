@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from ..simulate import DEFAULT_DT_MS
+from ..run.simulate import DEFAULT_DT_MS
 from ._app import DT_RANGE_MS, app, bounded, echo, guarded
 
 MAX_MEMBERS = 10_000_000  # the kernel runs in memory-budgeted chunks; beyond this, hours
@@ -62,14 +62,14 @@ def bench(
                 raise SpecError(f"--repeats: must be >= 1, got {repeats}")
             if not yardstick.is_dir():
                 raise SpecError(f"--yardstick: {yardstick}: no such folder")
-            from ..yardstick import check_folder, compare, format_compare
+            from ..run.yardstick import check_folder, compare, format_compare
 
             check_folder(yardstick)  # a bad folder fails before Taichi starts
             init("cpu", threads)
             res = compare(yardstick, ns, repeats, threads)
             echo(json.dumps(res, indent=2) if as_json else format_compare(res))
             return
-        from ..bench import format_bench, run_bench
+        from ..run.bench import format_bench, run_bench
 
         init("cpu", threads)
         res = run_bench(ns, duration, dt, budget_mb, scipy_members)

@@ -58,8 +58,8 @@ def classify(
             echo(json.dumps(docs[0] if len(docs) == 1 else docs, indent=2) if as_json
                  else format_tuned(docs))
             return
-        from ..classify import default_classifier, point_rows, read_points_csv
-        from ..params import load_toml
+        from ..model.params import load_toml
+        from ..plane.classify import default_classifier, point_rows, read_points_csv
 
         extra_sets = [_labeled_set(spec, load_toml) for spec in (train or [])]
         extra_points = (read_points_csv(train_points, require_label=True)
@@ -99,7 +99,7 @@ def classify(
 
 
 def _subject_ids(subject: list[str] | None, everyone: bool) -> list[str]:
-    from ..params import subject_ids
+    from ..model.params import subject_ids
 
     return subject_ids() if everyone else list(subject or [])
 
@@ -116,10 +116,10 @@ def _labeled_set(spec: str, load_toml):
 def _inputs(files: list[Path], subjects: list[str], points: Path | None):
     """(names, Q_lr, Q_ap, reached_tolerances, notes) of every input, all read and
     validated before any output. A file is named by its path as given."""
-    from ..asymmetry import asymmetry_factors
-    from ..classify import read_points_csv, tuned_set_status
-    from ..params import load_toml
-    from ..params import subject as make_subject
+    from ..model.params import load_toml
+    from ..model.params import subject as make_subject
+    from ..plane.asymmetry import asymmetry_factors
+    from ..plane.classify import read_points_csv, tuned_set_status
 
     names: list[str] = []
     q_lr: list[float] = []

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from ..simulate import DEFAULT_DT_MS
+from ..run.simulate import DEFAULT_DT_MS
 from ._app import DT_RANGE_MS, app, bounded, default_out, echo, fail, guarded, out_help
 
 OUT_HELP = out_help("simulate", "subject, params stem or preset")
@@ -50,9 +50,9 @@ def resolve_params(subject: str | None, params: Path | None, preset: str | None,
                    q: float | None, aero: str | None, body: str | None = None,
                    errata: bool = True, collision: str = "k", body_damping: str = "nominal"):
     """The parameter set named by the mutually exclusive --subject/--params/--preset."""
-    from ..params import apply_q, load_toml, nominal
-    from ..params import preset as make_preset
-    from ..params import subject as make_subject
+    from ..model.params import apply_q, load_toml, nominal
+    from ..model.params import preset as make_preset
+    from ..model.params import subject as make_subject
 
     given = [x for x in (subject, params, preset) if x is not None]
     if len(given) > 1:
@@ -118,7 +118,7 @@ def simulate(
                             errata=not as_printed, collision=collision.value,
                             body_damping=body_damping.value)
         from ..kernels import init
-        from ..simulate import step_plan
+        from ..run.simulate import step_plan
 
         step_plan(duration, DEFAULT_DT_MS if dt is None else dt, fs)  # validate before work
         stem = (subject.upper() if subject is not None else params.stem if params is not None
@@ -139,8 +139,8 @@ def run(ps, out: Path, duration: float, dt: float | None, fs: float, states: boo
     folder when `out` is a staging folder)."""
     from ..io import write_atomic, write_json_atomic
     from ..recording.simulation import write_simulation
-    from ..simulate import simulate as simulate_fn
-    from ..summary import summarize
+    from ..run.simulate import simulate as simulate_fn
+    from ..run.summary import summarize
     from ..waveform import write_waveform
 
     res = simulate_fn([ps], duration_ms=duration, dt_ms=dt, fs_hz=fs, states=True, aero=True)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from ..simulate import DEFAULT_DT_MS
+from ..run.simulate import DEFAULT_DT_MS
 from ._app import DT_RANGE_MS, app, bounded, default_out, echo, guarded, out_help
 
 OUTPUTS = ("params.toml", "report.json", "report.md", "tuning.rrd", "parsimonious.toml",
@@ -66,8 +66,8 @@ def load_target(path: Path, cm_per_px: float | None):
 
 
 def start_set(model: str, start: str | None, subject: str | None):
-    from ..params import load_toml, preset
-    from ..params import subject as make_subject
+    from ..model.params import load_toml, preset
+    from ..model.params import subject as make_subject
 
     if subject is not None and start is not None:
         from ..errors import SpecError
@@ -175,7 +175,7 @@ def tune(
 
 def write_params(out: Path, ps, info: dict | None = None, name: str = "params.toml") -> Path:
     from ..io import write_text_atomic
-    from ..params import factors_on_nominal, to_toml
+    from ..model.params import factors_on_nominal, to_toml
 
     meta = dict(info or {})
     if ps.n == 3:
@@ -234,7 +234,7 @@ def run(target, ps, spec, out: Path, shown: Path | None = None) -> None:
     else:
         exp_al = res.final_objective.exp
         mod_al = exp_al * float("nan")
-    from ..params import layout
+    from ..model.params import layout
 
     write_tuning(out / "tuning.rrd", history=res.tracker.history, exp=exp_al, model=mod_al,
                  fs_hz=target.fs_hz, channels=list(target.channels),

@@ -25,7 +25,7 @@ from functools import cache
 
 import numpy as np
 
-from ..params import layout
+from ..model.params import layout
 from .backend import init, initialized
 from .target import current as current_target
 

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from ..classify import CANONICAL_CLASSES
 from ..errors import WaveformError
+from ..plane.classify import CANONICAL_CLASSES
 from .estimator import Estimator, Mixture, credibility, hdr_threshold, load_estimator
 from .observe import CHANNELS, features
 
@@ -142,7 +142,7 @@ def from_features(feat: np.ndarray, est: Estimator, *, samples: int = 4000,
                   levels: tuple[float, ...] = LEVELS, seed: int = 0,
                   notes: list[str] | None = None) -> Posterior:
     """`posterior` from one feature row (F,) (no checks: the calibration's entry point)."""
-    from ..classify import default_classifier
+    from ..plane.classify import default_classifier
 
     mix = est.mixture(np.asarray(feat, dtype=np.float64)[None])
     rng = np.random.default_rng(seed)

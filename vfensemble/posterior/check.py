@@ -59,7 +59,7 @@ def regenerate(bank: Bank, ids: np.ndarray):
     """(Ensemble, latent arrays) of training members `ids`, drawn again from the prior."""
     import pandas as pd
 
-    from ..ensemble import Ensemble
+    from ..model.ensemble import Ensemble
     from .prior import load_prior
 
     prior = load_prior(bank.meta["prior"])
@@ -83,7 +83,7 @@ def predictive_check(frames: np.ndarray, est: Estimator, bank: Bank | None = Non
     "best_misfit_px", "wall_s"}."""
     from ..analysis import least_squares_delay
     from ..analysis.alignment import shift_signal
-    from ..simulate import simulate
+    from ..run.simulate import simulate
     from .observe import FEATURES, camera_frames, features
 
     t0 = time.perf_counter()

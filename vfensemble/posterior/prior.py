@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SpecError
-from ..params import FOLD_KEYS
+from ..model.params import FOLD_KEYS
 
 PRIORS_DIR = Path(__file__).resolve().parent.parent / "data" / "priors"
 #: Per-subject level variables (log of the mean factor; Ps absolute), in this order.
@@ -138,7 +138,7 @@ class Prior:
 
     def ensemble(self, n: int, rng: np.random.Generator):
         """(Ensemble of n draws, latent arrays): `sample` read by `Ensemble.from_factors`."""
-        from ..ensemble import Ensemble
+        from ..model.ensemble import Ensemble
 
         df, lat = self.sample(n, rng)
         return Ensemble.from_factors(df, where=f"prior {self.name}"), lat
@@ -160,7 +160,7 @@ def prior_path(name: str) -> Path:
 def load_prior(name: str = "population") -> Prior:
     """Read and resolve a prior TOML (module docstring); SpecError names file and field."""
     from ..io import read_toml
-    from ..params import read_subjects
+    from ..model.params import read_subjects
 
     path = prior_path(name)
     doc = read_toml(path, SpecError)

@@ -66,7 +66,7 @@ def write_classification_recording(path: str | Path, clf, results: Sequence[dict
                                    table: str) -> Path:
     """Write the classifier `clf` (classify.PlaneClassifier) and the classified points
     (`classify.point_rows`) to `path` atomically; `table` is the printed result."""
-    from ..classify import class_colors
+    from ..plane.classify import class_colors
 
     lr, ap = plane_window(clf, results)
     frame = Frame(lr, ap, "Q_lr", "Q_ap")

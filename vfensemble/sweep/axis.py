@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..params import parse_key
+from ..model.params import parse_key
 
 Q_KEYS = {"Q_L": 0, "Q_R": 1}
 AP_KEYS = {"ap": (0, 1), "ap_L": (0,), "ap_R": (1,)}

@@ -23,7 +23,7 @@ from .spec import SweepSpec, load_spec
 
 def bare_shard(spec: SweepSpec, index: int) -> float:
     """Seconds to build shard `index` and integrate it, nothing else."""
-    from ..simulate import iter_chunks
+    from ..run.simulate import iter_chunks
 
     t0 = time.perf_counter()
     ens, _, _ = shard_members(spec, index)

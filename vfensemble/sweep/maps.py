@@ -167,7 +167,7 @@ def _axis_binning(spec: SweepSpec, name: str, values: np.ndarray, bins: int
 
 def axis_label(axis: Axis) -> str:
     """A sweep axis' name with what it does (spec module docstring), for axis titles."""
-    from ..params import FIELDS
+    from ..model.params import FIELDS
 
     if axis.mode == "q":
         fold = "right" if axis.key.endswith("R") else "left"
@@ -205,7 +205,7 @@ def build_maps(df, spec: SweepSpec, classifier=None, region_shape: tuple[int, in
     (Q_lr, Q_ap ranges) defaults to the members' range (module docstring)."""
     import pandas as pd
 
-    from ..classify import class_colors, default_classifier, subject_points
+    from ..plane.classify import class_colors, default_classifier, subject_points
 
     clf = classifier if classifier is not None else default_classifier()
     s_lr, s_ap, s_groups, s_names = subject_points()

@@ -14,9 +14,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..ensemble import Ensemble
 from ..errors import ParameterError, SpecError
-from ..params import FIELD_NAMES
+from ..model.ensemble import Ensemble
+from ..model.params import FIELD_NAMES
 from .axis import apply_axes
 from .spec import SweepSpec
 

@@ -75,7 +75,7 @@ class ShardResult:
 
 @lru_cache(maxsize=1)
 def _classifier():
-    from ..classify import default_classifier
+    from ..plane.classify import default_classifier
 
     return default_classifier()
 
@@ -86,7 +86,7 @@ def analyze_shard(spec: SweepSpec, ens, points: np.ndarray, ids: np.ndarray, edg
     import pandas as pd
 
     from ..analysis.regimes import DAMPED, DIVERGED, classify_regimes, first_harmonics
-    from ..asymmetry import asymmetry_factors
+    from ..plane.asymmetry import asymmetry_factors
 
     n_tail = int(round(spec.tail_ms * spec.fs_hz / 1000.0))
     tail = edges[:, -n_tail:]
@@ -127,7 +127,7 @@ def run_shard(spec: SweepSpec, index: int, threads: int | None = None) -> ShardR
     """Simulate and analyze shard `index` (one kernel launch). Initializes Taichi once per
     process, so a Dask worker pays the start-up on its first shard only."""
     from ..kernels import init, initialized
-    from ..simulate import iter_chunks
+    from ..run.simulate import iter_chunks
 
     if initialized() is None:
         init("cpu", threads)

@@ -64,7 +64,14 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, SpecError
-from ..params import FIELD_NAMES, FIELDS, ParameterSet, parse_key, resolve_base, validate_values
+from ..model.params import (
+    FIELD_NAMES,
+    FIELDS,
+    ParameterSet,
+    parse_key,
+    resolve_base,
+    validate_values,
+)
 from .axis import AP_KEYS, Q_KEYS, Axis, apply_axes
 
 SAMPLINGS = ("grid", "sobol", "lhs", "prior")
@@ -202,7 +209,7 @@ def spec_from_mapping(doc: dict[str, Any], where: str = "spec") -> SweepSpec:
     if aero not in ("global", "segment"):
         raise SpecError(f"{where}: aero = {aero!r}; expected 'global' or 'segment'")
     duration = _num(doc, "duration_ms", where, 200.0)
-    from ..simulate import DEFAULT_DT_MS, step_plan
+    from ..run.simulate import DEFAULT_DT_MS, step_plan
 
     dt = _num(doc, "dt_ms", where, DEFAULT_DT_MS)
     fs = _num(doc, "fs_hz", where, 2000.0)
@@ -335,7 +342,7 @@ def _check_memory(n: int, n_samples: int, n_tail: int, shard: int, sampling: str
                   members: int, n_axes: int, where: str) -> None:
     """Refuse, before anything is written, a shard or a design over the memory budget
     (simulate.DEFAULT_BUDGET_MB), naming the size it would need."""
-    from ..simulate import DEFAULT_BUDGET_MB
+    from ..run.simulate import DEFAULT_BUDGET_MB
 
     budget = DEFAULT_BUDGET_MB * 1e6
     need = shard_bytes(n, n_samples, n_tail, shard)

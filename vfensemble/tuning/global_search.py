@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..params import ParameterSet
+from ..model.params import ParameterSet
 from ..waveform import Waveform
 from .objective import Objective, Tracker
 from .optimizers import CMA, BatchLM, Residuals, finite_rows

@@ -25,9 +25,9 @@ import numpy as np
 
 from ..analysis import interpolated_fft, least_squares_delay
 from ..analysis.alignment import shift_signal
-from ..ensemble import Ensemble
-from ..params import ParameterSet
-from ..simulate import DEFAULT_DT_MS, iter_chunks, simulate
+from ..model.ensemble import Ensemble
+from ..model.params import ParameterSet
+from ..run.simulate import DEFAULT_DT_MS, iter_chunks, simulate
 from ..waveform import Waveform
 from .scoring import (  # noqa: F401  (the stage lengths and tolerances tuning callers use)
     COARSE,

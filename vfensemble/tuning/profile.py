@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..asymmetry import factors_from_arrays
-from ..ensemble import Ensemble
+from ..model.ensemble import Ensemble
+from ..plane.asymmetry import factors_from_arrays
 from .objective import Objective
 from .space import Space
 

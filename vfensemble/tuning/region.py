@@ -57,7 +57,7 @@ The point reported (`parsimonious`): the least asymmetric set the data allow (sm
 (log Q_lr)² + (log Q_ap)² among the grid points of every profile with Δχ² within the 1-D
 threshold, so within both 1-D profiles), so that a direction the edges do not constrain
 stays near symmetry instead of drifting to a search bound. Class probabilities
-(`vfensemble.classify`): the classifier's posteriors at every profile point, averaged with
+(`vfensemble.plane.classify`): the classifier's posteriors at every profile point, averaged with
 the likelihood weights exp(−Δχ²/2).
 
 The steps, each a function of its inputs: `polish_seeds`, `fit_noise` (σ and the AR(1)
@@ -78,7 +78,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from ..errors import SpecError
-from ..params import ParameterSet
+from ..model.params import ParameterSet
 from ..waveform import Waveform
 from .objective import Objective, Tracker
 from .optimizers import BatchLM, LMResult

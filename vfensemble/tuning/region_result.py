@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
-from ..classify import CANONICAL_CLASSES, default_classifier
-from ..params import ParameterSet
+from ..model.params import ParameterSet
+from ..plane.classify import CANONICAL_CLASSES, default_classifier
 from .profile import REACHED_LOG
 
 BIN_LOG = 0.01  # bins (log Q) of the profiles' lower envelopes
@@ -257,7 +257,7 @@ def _joint_pieces(pts: ProfilePoints, inside: np.ndarray, delta: np.ndarray) -> 
 
 def _class_probabilities(ql: np.ndarray, qa: np.ndarray, weight: np.ndarray,
                          valid: np.ndarray) -> dict[str, float]:
-    """The default classifier's posteriors (`vfensemble.classify`) at the points, averaged
+    """The default classifier's posteriors (`vfensemble.plane.classify`) at the points, averaged
     with the likelihood weights (NaN per class without a weighted point)."""
     clf = default_classifier()
     ok = valid & (weight > 0)

@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from ..asymmetry import factors_from_arrays, fold_sides
-from ..ensemble import Ensemble
-from ..params import ParameterSet, factors_on_nominal, layout
+from ..model.ensemble import Ensemble
+from ..model.params import ParameterSet, factors_on_nominal, layout
+from ..plane.asymmetry import factors_from_arrays, fold_sides
 from ..waveform import Waveform
 from .objective import Objective, Tracker, pixel_cm_of
 from .spec import Noise, TuneSpec

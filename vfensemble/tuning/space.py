@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..ensemble import Ensemble
-from ..params import ParameterSet, column_names
+from ..model.ensemble import Ensemble
+from ..model.params import ParameterSet, column_names
 
 # (field, kind, low, high): "log" factors on the base value, "add" shifts in cm.
 DIMENSIONS = (("m", "log", 0.5, 2.0), ("k", "log", 0.5, 2.0), ("kappa", "log", 0.5, 2.0),

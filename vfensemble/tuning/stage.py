@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..params import ParameterSet
+from ..model.params import ParameterSet
 from .objective import Objective
 
 

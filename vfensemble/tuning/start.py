@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..ensemble import Ensemble
-from ..params import ParameterSet
-from ..simulate import simulate
+from ..model.ensemble import Ensemble
+from ..model.params import ParameterSet
+from ..run.simulate import simulate
 from ..waveform import Waveform
 from .objective import FINE, Lengths, Objective, Tolerances, Tracker, adapt
 from .stage import StageResult

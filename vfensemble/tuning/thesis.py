@@ -39,8 +39,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..ensemble import Ensemble
-from ..params import ParameterSet
+from ..model.ensemble import Ensemble
+from ..model.params import ParameterSet
 from ..waveform import Waveform
 from .objective import (
     COARSE,

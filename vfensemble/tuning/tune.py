@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from ..ensemble import Ensemble
 from ..errors import SpecError
-from ..params import ParameterSet
+from ..model.ensemble import Ensemble
+from ..model.params import ParameterSet
 from ..waveform import Waveform
 from . import report
 from .global_search import global_search

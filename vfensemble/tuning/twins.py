@@ -18,7 +18,7 @@ import numpy as np
 
 from ..data import SYNTHETIC
 from ..io import write_text_atomic
-from ..params import ParameterSet, subject, subject_ids
+from ..model.params import ParameterSet, subject, subject_ids
 from ..waveform import Waveform, write_waveform
 
 SYNTHETIC_DIR = SYNTHETIC
@@ -44,7 +44,7 @@ def pixel_cm(pixels: int = PIXELS, length_cm: float = GLOTTAL_LENGTH_CM) -> floa
 def sustains(sets: list[ParameterSet], duration_ms: float = 280.0) -> tuple[np.ndarray, list]:
     """(sustained (N,) bool, regime names): regimes of the last 200 ms of a default run."""
     from ..analysis import classify_regimes
-    from ..simulate import simulate
+    from ..run.simulate import simulate
 
     res = simulate(sets, duration_ms=duration_ms, dt_ms=TWIN_DT_MS)
     tail = res.edges[:, -400:]
@@ -81,7 +81,7 @@ def make_twin(ps: ParameterSet, seed: int = SEED, *, duration_ms: float = DURATI
     simulated at `oversample` × the frame rate (one output sample per whole number of RK4
     steps of `dt_ms`)."""
     from ..analysis import interpolated_fft
-    from ..simulate import simulate
+    from ..run.simulate import simulate
 
     fine_fs = FRAME_RATE_HZ * oversample
     total = TRANSIENT_MS + duration_ms + 25.0  # room for a start offset of one period
@@ -163,8 +163,8 @@ def generate_calibration(out_dir: str | Path = CALIBRATION_DIR,
     (Q_lr, Q_ap) in the sidecar), simulated at the tuning model's own step
     (`simulate.DEFAULT_DT_MS`, so that only the camera separates them from the model), and
     return name -> regime of a 280 ms run; sets that do not sustain are not written."""
-    from ..asymmetry import asymmetry_factors
-    from ..simulate import DEFAULT_DT_MS
+    from ..plane.asymmetry import asymmetry_factors
+    from ..run.simulate import DEFAULT_DT_MS
 
     out_dir = Path(out_dir)
     cal = calibration_sets()
@@ -187,7 +187,7 @@ def generate_calibration(out_dir: str | Path = CALIBRATION_DIR,
 
 def calibration_readme(regimes: list[str], seed: int = CALIBRATION_SEED) -> str:
     """The calibration folder's README: what the twins are and their true (Q_lr, Q_ap)."""
-    from ..asymmetry import asymmetry_factors
+    from ..plane.asymmetry import asymmetry_factors
 
     rows = []
     for (name, (ps, group)), reg in zip(calibration_sets().items(), regimes, strict=True):

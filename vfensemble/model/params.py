@@ -22,8 +22,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .data import DATA
-from .errors import ParameterError
+from ..data import DATA
+from ..errors import ParameterError
 
 Body = Literal["moving", "fixed"]
 Aero = Literal["global", "segment"]
@@ -264,7 +264,7 @@ def check_plausible(ps: ParameterSet, where: str = "") -> None:
     that is merely unusual (beyond the second bound)."""
     import warnings
 
-    from .errors import VfWarning
+    from ..errors import VfWarning
 
     prefix = f"{where}: " if where else ""
     unusual = None
@@ -597,7 +597,7 @@ def factor_fields(df, *, collision: CollisionReading = "k",
 
 def read_subjects(path: str | Path = SUBJECTS_CSV, errata: bool = True):
     """The Appendix A table as a DataFrame indexed by subject, errata applied by default."""
-    from .io import read_csv
+    from ..io import read_csv
 
     path = Path(path)
     df = read_csv(path, ParameterError)
@@ -790,7 +790,7 @@ def load_toml(path: str | Path) -> ParameterSet:
         ParameterError: Unreadable TOML, an unknown key or selector, a value of the wrong
             type or shape, or one outside its physical range, naming the file, key and value.
     """
-    from .io import read_toml
+    from ..io import read_toml
 
     ps = params_from_mapping(read_toml(path, ParameterError), where=str(path))
     check_plausible(ps, str(path))  # a file a person wrote: refuse what cannot be a larynx

@@ -45,7 +45,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 RHO = 1.14e-3  # g/cm³, air (docs/model.md, eq. 2.14)
 K_ENTRY = 1.37

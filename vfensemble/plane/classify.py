@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import VfError
 from .asymmetry import asymmetry_factors
-from .errors import VfError
 
 #: Class order used whenever these labels occur (stable colours and indices in maps).
 CANONICAL_CLASSES = ("healthy", "nodule", "polyp", "paralysis")
@@ -363,8 +363,8 @@ def boundary_lines(q_lr: np.ndarray, q_ap: np.ndarray, log_post: np.ndarray
 
 def subject_points(errata: bool = True) -> tuple[np.ndarray, np.ndarray, list[str], list[str]]:
     """(Q_lr, Q_ap, labels, names) of the 14 thesis subjects (subjects.csv `group`)."""
-    from .ensemble import Ensemble
-    from .params import read_subjects
+    from ..model.ensemble import Ensemble
+    from ..model.params import read_subjects
 
     df = read_subjects(errata=errata)
     q = asymmetry_factors(Ensemble.from_factors(df))
@@ -383,7 +383,7 @@ def read_points_csv(path: str | Path, require_label: bool = False):
     and `name`. Returns a DataFrame with a `name` column filled in."""
     import pandas as pd
 
-    from .io import read_csv
+    from ..io import read_csv
 
     path = Path(path)
     df = read_csv(path, ClassifierError)

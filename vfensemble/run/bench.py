@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from .ensemble import Ensemble
-from .params import nominal
+from ..model.ensemble import Ensemble
+from ..model.params import nominal
 from .simulate import DEFAULT_DT_MS, initial_state, iter_chunks, step_plan
 
 
@@ -95,7 +95,7 @@ def time_taichi(n_members: int, duration_ms: float, dt_ms: float, budget_mb: flo
 def time_scipy(n_members: int, duration_ms: float) -> dict[str, Any]:
     from scipy.integrate import solve_ivp
 
-    from .reference import Reference
+    from ..model.reference import Reference
 
     ens = bench_ensemble(n_members, seed=1)
     y0 = initial_state(ens)
@@ -135,7 +135,7 @@ def run_bench(sizes: tuple[int, ...] = (1, 1000, 10000), duration_ms: float = 28
     if len(per_member) >= 2:
         out["per_member_cost_spread"] = max(per_member) / min(per_member) - 1.0
     if analysis and tail is not None:
-        from .analysis.regimes import classify_regimes
+        from ..analysis.regimes import classify_regimes
 
         t0 = time.perf_counter()
         classify_regimes(tail, 2000.0)

@@ -19,8 +19,8 @@ def tail_window(n_samples: int, fs_hz: float, window_ms: float = 256.0) -> int:
 
 def summarize(result, member: int = 0, window_ms: float = 256.0) -> dict[str, Any]:
     """summary.json content for one member of a SimulationResult."""
-    from .analysis.regimes import MIN_SAMPLES, UNAVAILABLE, classify_regimes, sustained
-    from .analysis.spectra import interpolated_fft
+    from ..analysis.regimes import MIN_SAMPLES, UNAVAILABLE, classify_regimes, sustained
+    from ..analysis.spectra import interpolated_fft
 
     edges = result.edges[member]
     ps = result.ensemble.member(member)

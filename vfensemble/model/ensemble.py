@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ParameterError
-from .io import write_atomic
+from ..errors import ParameterError
+from ..io import write_atomic
 from .params import (
     FIELD_NAMES,
     Aero,

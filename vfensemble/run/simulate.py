@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from .ensemble import Ensemble
-from .errors import ParameterError
-from .params import ParameterSet
-from .progress import Progress, warn_long_run
-from .waveform import Waveform, channel_names
+from ..errors import ParameterError
+from ..model.ensemble import Ensemble
+from ..model.params import ParameterSet
+from ..progress import Progress, warn_long_run
+from ..waveform import Waveform, channel_names
 
 # Default step from the convergence study (docs/readings.md, "Choosing dt"): limit-cycle frequencies
 # within 0.05% of a tight DOP853 reference on every clean limit cycle tested, at half the
@@ -78,7 +78,7 @@ class SimulationResult:
 def initial_state(ens: Ensemble, x0_cover_cm: float = X0_COVER_CM,
                   x0_body_cm: float = 0.0) -> np.ndarray:
     """The thesis' start: every cover mass at x0_cover_cm, body at x0_body_cm, at rest."""
-    from .kernels import StateLayout
+    from ..kernels import StateLayout
 
     sl = StateLayout(ens.n)
     y = np.zeros((len(ens), sl.size))
@@ -120,7 +120,7 @@ def step_plan(duration_ms: float, dt_ms: float, fs_hz: float) -> tuple[int, int,
 
 def chunk_size(n: int, n_samples: int, states: bool, aero: bool, budget_mb: float) -> int:
     """Members per kernel launch so that one chunk's arrays stay within the budget."""
-    from .kernels import StateLayout, aero_names
+    from ..kernels import StateLayout, aero_names
 
     per_sample = 2 * n + (StateLayout(n).size if states else 0) + (
         len(aero_names(n)) if aero else 0)
@@ -144,7 +144,7 @@ def iter_chunks(params: ParameterSet | Sequence[ParameterSet] | Ensemble, *,
     Raises:
         ParameterError: As `simulate`.
     """
-    from .kernels import StateLayout, aero_names, run_chunk
+    from ..kernels import StateLayout, aero_names, run_chunk
 
     ens = as_ensemble(params)
     dt_ms = DEFAULT_DT_MS if dt_ms is None else float(dt_ms)
@@ -227,7 +227,7 @@ def simulate(params: ParameterSet | Sequence[ParameterSet] | Ensemble, *,
     ens = as_ensemble(params)
     dt = DEFAULT_DT_MS if dt_ms is None else float(dt_ms)
     n_samples, _, _ = step_plan(duration_ms, dt, fs_hz)
-    from .kernels import StateLayout, aero_names
+    from ..kernels import StateLayout, aero_names
 
     per_sample = 2 * ens.n + (StateLayout(ens.n).size if states else 0) + (
         len(aero_names(ens.n)) if aero else 0)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 #: Keys of `asymmetry_factors`, the column names of vfensemble/data/wei2012/table_5_1.csv.
 FACTOR_NAMES = ("Qm_lr", "Qk_lr", "Q_lr", "Qm_ap", "Qk_ap", "Q_ap")
@@ -105,7 +105,7 @@ def asymmetry_factors(source: Any) -> dict[str, np.ndarray]:
 
 def factor_rows(sets: Any, names: list[str] | None = None) -> list[dict[str, Any]]:
     """One dict per set: `name` plus the six factors as floats (for tables and JSON)."""
-    from .params import ParameterSet, as_list
+    from ..model.params import ParameterSet, as_list
 
     if isinstance(sets, ParameterSet) or isinstance(sets, list | tuple):
         sets = as_list(sets)

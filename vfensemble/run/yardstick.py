@@ -35,10 +35,10 @@ from typing import Any
 
 import numpy as np
 
-from .ensemble import Ensemble
-from .errors import SpecError
-from .kernels.backend import cache_dir
-from .params import nominal
+from ..errors import SpecError
+from ..kernels.backend import cache_dir
+from ..model.ensemble import Ensemble
+from ..model.params import nominal
 
 DT_MS, STRIDE, N_STEPS = 0.01, 50, 28000
 CFLAGS = ("-O3", "-march=native", "-fopenmp", "-fPIC", "-shared")
@@ -113,7 +113,7 @@ def cpu_name(cpuinfo: str = "/proc/cpuinfo") -> str:
 
 def machine() -> dict[str, Any]:
     """CPU, its x86-64 level and the LLVM target of this process's kernels (for result files)."""
-    from .kernels.target import current
+    from ..kernels.target import current
 
     t = current()
     return {"cpu": cpu_name(), "cpus": os.cpu_count(),
@@ -201,7 +201,7 @@ def run_kernel(ens: Ensemble, nom: dict[str, Any], n_steps: int,
                **form: Any) -> tuple[np.ndarray, float]:
     """The Taichi kernel (in `form`, see FORMS) on the same members: edges
     (N, n_steps/STRIDE + 1, 6) and seconds."""
-    from .kernels import run_chunk
+    from ..kernels import run_chunk
 
     y0 = np.tile(np.asarray(nom["s0"], dtype=np.float64), (len(ens), 1))
     t0 = time.perf_counter()
