@@ -124,6 +124,7 @@ def test_bench_json_structure():
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     assert doc["model"] == "seven-mass" and doc["duration_ms"] == 10
+    assert doc["machine"]["cpu"] and doc["machine"]["cpus"] >= 1  # the CPU is named
     assert [r["n_members"] for r in doc["runs"]] == [1, 50]
     for r in doc["runs"]:
         assert r["members_per_s"] > 0 and r["member_steps_per_s"] > r["members_per_s"]

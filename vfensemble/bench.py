@@ -126,9 +126,11 @@ def run_bench(sizes: tuple[int, ...] = (1, 1000, 10000), duration_ms: float = 28
         tail = t if t is not None else tail
     sp = time_scipy(scipy_members, duration_ms)
     best = max(runs, key=lambda r: r["n_members"])
+    from .yardstick import machine
+
     out: dict[str, Any] = {
         "model": "seven-mass", "dt_ms": dt_ms, "duration_ms": duration_ms,
-        "runs": runs, "scipy": sp,
+        "machine": machine(), "runs": runs, "scipy": sp,
         "speedup_vs_scipy": best["members_per_s"] / sp["members_per_s"],
     }
     per_member = [r["seconds"] / r["n_members"] for r in runs if r["n_members"] >= 1000]
@@ -149,8 +151,11 @@ def run_bench(sizes: tuple[int, ...] = (1, 1000, 10000), duration_ms: float = 28
 
 
 def format_bench(res: dict[str, Any]) -> str:
+    mach = res["machine"]
     lines = [f"{res['model']}: {res['duration_ms']:g} ms at dt {res['dt_ms']:g} ms "
-             f"({int(round(res['duration_ms'] / res['dt_ms']))} RK4 steps per member)",
+             f"({int(round(res['duration_ms'] / res['dt_ms']))} RK4 steps per member) on "
+             f"{mach['cpu']}, LLVM target {mach['llvm_target'] or '?'} "
+             f"({mach['vector_bits']}-bit vectors)",
              f"{'members':>9} {'seconds':>9} {'members/s':>11} {'M steps/s':>10} "
              f"{'sim s/s':>9} {'peak MB':>8}"]
     for r in res["runs"]:
