@@ -38,6 +38,7 @@ def compare(spec: SweepSpec, out: str | Path) -> dict:
 
     init("cpu")
     bare_shard(spec, 0)  # compile once, outside both clocks
+    run_shard(spec, 0)  # and import the analysis stack (pandas, scipy, the classifier) once
     out = Path(out)
     check_folder(spec, out, resume=False)
     out.mkdir(parents=True, exist_ok=True)
