@@ -56,6 +56,9 @@ def test_sigint_stops_a_long_simulate_within_seconds(tmp_path):
     assert proc.returncode == 130, err
     assert waited < 5.0, waited  # ~0.25 s expected; generous on a shared machine
     lines = [x for x in err.strip().splitlines() if not x.startswith("[Taichi]")]
+    # a run this long says how long it would take (once, when it starts), then stops
+    if lines and lines[0].startswith("warning: integrating 1 member(s)"):
+        lines = lines[1:]
     assert lines == ["interrupted"], err
     assert out == ""
     assert not (tmp_path / "out").exists()
