@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import VfError
+from ..errors import DiskFullError, VfError
 from ..io import write_json_atomic
 from .lock import folder_lock, lock_holder, locked
 from .members import shard_members
@@ -75,7 +75,7 @@ class ShardResult:
 
 @lru_cache(maxsize=1)
 def _classifier():
-    from ..classify import default_classifier
+    from ..plane.classify import default_classifier
 
     return default_classifier()
 
@@ -86,7 +86,7 @@ def analyze_shard(spec: SweepSpec, ens, points: np.ndarray, ids: np.ndarray, edg
     import pandas as pd
 
     from ..analysis.regimes import DAMPED, DIVERGED, classify_regimes, first_harmonics
-    from ..asymmetry import asymmetry_factors
+    from ..plane.asymmetry import asymmetry_factors
 
     n_tail = int(round(spec.tail_ms * spec.fs_hz / 1000.0))
     tail = edges[:, -n_tail:]
@@ -127,7 +127,7 @@ def run_shard(spec: SweepSpec, index: int, threads: int | None = None) -> ShardR
     """Simulate and analyze shard `index` (one kernel launch). Initializes Taichi once per
     process, so a Dask worker pays the start-up on its first shard only."""
     from ..kernels import init, initialized
-    from ..simulate import iter_chunks
+    from ..run.simulate import iter_chunks
 
     if initialized() is None:
         init("cpu", threads)
@@ -331,7 +331,11 @@ def _run_prepared(spec: SweepSpec, out: Path, resume: bool,
     try:
         for res in execute(pending):
             t_io = time.perf_counter()
-            write_shard(out, spec, res.index, res.table)
+            try:
+                write_shard(out, spec, res.index, res.table)
+            except DiskFullError as exc:
+                raise DiskFullError(f"{exc}; the shards already written are kept, and "
+                                    f"`{repair_command(out)}` finishes the sweep") from None
             times["io_s"] += time.perf_counter() - t_io
             times["kernel_s"] += res.kernel_s
             times["analysis_s"] += res.analysis_s
