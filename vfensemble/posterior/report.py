@@ -74,8 +74,8 @@ def write_samples(path: Path, post: Posterior) -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from ..classify import default_classifier
     from ..io import write_atomic
+    from ..plane.classify import default_classifier
 
     q = post.samples
     labels = default_classifier().predict(q[:, 0], q[:, 1]).labels.astype(str)
@@ -111,23 +111,15 @@ def posterior_answer(target: Any, seed: int = 0) -> tuple[Posterior | None, dict
     return post, block
 
 
-def read_posterior_folder(folder: Path, rep: dict[str, Any], option: str) -> dict[str, Any]:
-    """A tune folder answered by the posterior, in the form `tuning.region.read_tuned`
-    returns a profile region: its 95 % region (pieces as joint boxes), the posterior class
-    probabilities, the densest draw as the point, and the draws as `points` with `inside`
-    (in the 95 % HDR)."""
-    import pandas as pd
-
+def read_posterior_folder(folder: Path, rep: dict[str, Any], points: Any,
+                          option: str) -> dict[str, Any]:
+    """A tune folder answered by the posterior (its report.json `rep`, its region.parquet
+    `points`), in the form `tuning.region.read_tuned` returns a profile region: its 95 %
+    region (pieces as joint boxes), the posterior class probabilities, the densest draw as
+    the point, and the draws as `points` with `inside` (in the 95 % HDR)."""
     from ..errors import SpecError
 
     block = rep["posterior"]
-    try:
-        points = pd.read_parquet(folder / "region.parquet")
-    except FileNotFoundError:
-        raise SpecError(f"{option} {folder}: no region.parquet beside report.json") from None
-    except Exception as exc:  # pyarrow's own errors: not a readable Parquet file
-        raise SpecError(f"{option} {folder / 'region.parquet'}: cannot be read "
-                        f"({type(exc).__name__})") from None
     if "log_density" not in points.columns:
         raise SpecError(f"{option} {folder / 'region.parquet'}: holds no posterior draws")
     r = block["regions"]["0.95"]

@@ -489,12 +489,9 @@ def read_tuned(folder: str | Path, option: str = "--tuned") -> dict[str, Any]:
         raise SpecError(f"{option} {folder}: no report.json (not a tune folder)") from None
     except (OSError, ValueError) as exc:
         raise SpecError(f"{option} {rep_path}: cannot be read ({exc})") from None
-    if (isinstance(rep, dict) and "asymmetry_region" not in rep
-            and "regions" in (rep.get("posterior") or {})):
-        from ..posterior.report import read_posterior_folder
-
-        return read_posterior_folder(folder, rep, option)  # the posterior answered
-    if not isinstance(rep, dict) or "asymmetry_region" not in rep:
+    posterior = (isinstance(rep, dict) and "asymmetry_region" not in rep
+                 and "regions" in (rep.get("posterior") or {}))
+    if not posterior and (not isinstance(rep, dict) or "asymmetry_region" not in rep):
         raise SpecError(f"{option} {folder}: report.json has no asymmetry_region (tuned with "
                         "--no-region?)")
     try:
@@ -504,6 +501,10 @@ def read_tuned(folder: str | Path, option: str = "--tuned") -> dict[str, Any]:
     except Exception as exc:  # pyarrow's own errors: not a readable Parquet file
         raise SpecError(f"{option} {folder / 'region.parquet'}: cannot be read "
                         f"({type(exc).__name__})") from None
+    if posterior:  # the posterior answered
+        from ..posterior.report import read_posterior_folder
+
+        return read_posterior_folder(folder, rep, points, option)
     return {"folder": str(folder), "waveform": rep.get("waveform", ""),
             "region": rep["asymmetry_region"],
             "class_probabilities": rep.get("class_probabilities", {}),
