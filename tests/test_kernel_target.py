@@ -31,6 +31,7 @@ def test_choose_raises_an_unknown_or_weaker_name_to_the_hosts_level():
     assert tg.choose("generic", HASWELL_FLAGS) == "x86-64-v3"
     assert tg.choose("sapphirerapids", ZEN5_FLAGS) is None  # LLVM knows it: left alone
     assert tg.choose("haswell", HASWELL_FLAGS) is None
+    assert tg.choose("knl", HASWELL_FLAGS | {"avx512f", "avx512cd"}) is None  # a real KNL
     assert tg.choose("generic", frozenset({"sse2", "sse4_2"})) is None  # nothing better
     assert tg.choose("generic", ZEN5_FLAGS, "host") is None
     assert tg.choose("generic", ZEN5_FLAGS, "x86-64-v4") == "x86-64-v4"

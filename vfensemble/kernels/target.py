@@ -44,13 +44,14 @@ V3_FLAGS = frozenset({"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movb
 V4_FLAGS = V3_FLAGS | {"avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"}
 
 # LLVM 15 CPU names whose implied features include AVX-512 F/BW/CD/DQ/VL, and those with AVX2
-# and FMA (names LLVM returns for hosts it knows; knl/knm lack BW/DQ/VL).
+# and FMA (names LLVM returns for hosts it knows; Knights Landing/Mill have AVX-512 without
+# BW/DQ/VL, so they count as AVX2-or-better here: their own name is kept).
 AVX512_NAMES = frozenset({
     "skylake-avx512", "cascadelake", "cooperlake", "cannonlake", "icelake-client",
     "icelake-server", "rocketlake", "tigerlake", "sapphirerapids", "x86-64-v4"})
 AVX2_NAMES = AVX512_NAMES | {
     "haswell", "broadwell", "skylake", "alderlake", "raptorlake", "meteorlake",
-    "bdver4", "znver1", "znver2", "znver3", "x86-64-v3"}
+    "bdver4", "znver1", "znver2", "znver3", "x86-64-v3", "knl", "knm"}
 
 # For a host with AVX-512: "knl" is the one LLVM 15 model with AVX-512 whose tuning does not
 # prefer 256-bit vectors, so the vectorizer packs 8 float64 lanes into one zmm register
@@ -75,7 +76,7 @@ class Target:
         """The width of the float64 vectors the vectorizer plans with (0: not x86-64)."""
         if not self.name:
             return 0
-        if self.name == "knl":
+        if self.name in ("knl", "knm"):
             return 512
         return 256 if self.name in AVX2_NAMES else 128
 
@@ -187,10 +188,10 @@ def _override(address: int, name: str) -> None:
 
 def check_request(name: str, level: str) -> None:
     """Refuse a named target that is unknown here or needs instructions the host lacks."""
-    if name not in AVX2_NAMES | {"knl", "x86-64", "x86-64-v2", "generic"}:
+    if name not in AVX2_NAMES | {"x86-64", "x86-64-v2", "generic"}:
         raise ValueError(f"{ENV}={name!r}: not an x86-64 CPU name of LLVM 15 that this "
                          f"module knows (use auto, host, x86-64-v3, x86-64-v4 or knl)")
-    needs = "v4" if name in AVX512_NAMES or name == "knl" else (
+    needs = "v4" if name in AVX512_NAMES | {"knl", "knm"} else (
         "v3" if name in AVX2_NAMES else "v2/v1")
     order = ["v2/v1", "v3", "v4"]
     if order.index(needs) > order.index(level):
