@@ -20,6 +20,7 @@ nav:
   - Analysis methods: analysis.md
   - Model readings and fidelity: readings.md
   - Extraction and segmentation: extraction.md
+  - Real clinical clips: real_clips.md
   - Performance: performance.md
   - Data and licences: data.md
   - Architecture: architecture.md
