@@ -11,8 +11,8 @@ import time
 import numpy as np
 
 from vfensemble.kernels import run_chunk
-from vfensemble.params import nominal
-from vfensemble.simulate import initial_state, simulate
+from vfensemble.model.params import nominal
+from vfensemble.run.simulate import initial_state, simulate
 
 
 def _threads(pid: int) -> int:
@@ -56,6 +56,9 @@ def test_sigint_stops_a_long_simulate_within_seconds(tmp_path):
     assert proc.returncode == 130, err
     assert waited < 5.0, waited  # ~0.25 s expected; generous on a shared machine
     lines = [x for x in err.strip().splitlines() if not x.startswith("[Taichi]")]
+    # a run this long says how long it would take (once, when it starts), then stops
+    if lines and lines[0].startswith("warning: integrating 1 member(s)"):
+        lines = lines[1:]
     assert lines == ["interrupted"], err
     assert out == ""
     assert not (tmp_path / "out").exists()
@@ -80,7 +83,7 @@ def test_divergence_across_slices_is_flagged_once(monkeypatch):
 
     bad = nominal().replace(m=np.full((2, 2, 3), 1e-6), k=np.full((2, 2, 3), 1e-6),
                             kappa=np.zeros((2, 2, 4)), kappa_s=np.zeros((2, 3)), Ps=50.0)
-    from vfensemble.ensemble import Ensemble
+    from vfensemble.model.ensemble import Ensemble
 
     ens = Ensemble.from_sets([nominal(), bad])
     y0 = initial_state(ens)

@@ -52,7 +52,7 @@ def analyze(
         with staged_outputs(out, OUTPUTS) as stage:
             # A real 30-frame clip holds 0.4-3 cycles: what too few cycles cannot give is
             # marked unavailable by the analysis, not refused (analysis/features.py).
-            wf = read_waveform(waveform, min_cycles=0, constant_ok=True)
+            wf = read_waveform(waveform, constant_ok=True)
             feats = run_analysis(wf, window_ms=window_ms, n_fft=fft_points,
                                  window=window.value)
             header, rows = feature_rows(feats)

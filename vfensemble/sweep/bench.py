@@ -23,7 +23,7 @@ from .spec import SweepSpec, load_spec
 
 def bare_shard(spec: SweepSpec, index: int) -> float:
     """Seconds to build shard `index` and integrate it, nothing else."""
-    from ..simulate import iter_chunks
+    from ..run.simulate import iter_chunks
 
     t0 = time.perf_counter()
     ens, _, _ = shard_members(spec, index)
@@ -38,6 +38,7 @@ def compare(spec: SweepSpec, out: str | Path) -> dict:
 
     init("cpu")
     bare_shard(spec, 0)  # compile once, outside both clocks
+    run_shard(spec, 0)  # and import the analysis stack (pandas, scipy, the classifier) once
     out = Path(out)
     check_folder(spec, out, resume=False)
     out.mkdir(parents=True, exist_ok=True)

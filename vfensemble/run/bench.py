@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from .ensemble import Ensemble
-from .params import nominal
+from ..model.ensemble import Ensemble
+from ..model.params import nominal
 from .simulate import DEFAULT_DT_MS, initial_state, iter_chunks, step_plan
 
 
@@ -95,7 +95,7 @@ def time_taichi(n_members: int, duration_ms: float, dt_ms: float, budget_mb: flo
 def time_scipy(n_members: int, duration_ms: float) -> dict[str, Any]:
     from scipy.integrate import solve_ivp
 
-    from .reference import Reference
+    from ..model.reference import Reference
 
     ens = bench_ensemble(n_members, seed=1)
     y0 = initial_state(ens)
@@ -126,16 +126,18 @@ def run_bench(sizes: tuple[int, ...] = (1, 1000, 10000), duration_ms: float = 28
         tail = t if t is not None else tail
     sp = time_scipy(scipy_members, duration_ms)
     best = max(runs, key=lambda r: r["n_members"])
+    from .yardstick import machine
+
     out: dict[str, Any] = {
         "model": "seven-mass", "dt_ms": dt_ms, "duration_ms": duration_ms,
-        "runs": runs, "scipy": sp,
+        "machine": machine(), "runs": runs, "scipy": sp,
         "speedup_vs_scipy": best["members_per_s"] / sp["members_per_s"],
     }
     per_member = [r["seconds"] / r["n_members"] for r in runs if r["n_members"] >= 1000]
     if len(per_member) >= 2:
         out["per_member_cost_spread"] = max(per_member) / min(per_member) - 1.0
     if analysis and tail is not None:
-        from .analysis.regimes import classify_regimes
+        from ..analysis.regimes import classify_regimes
 
         t0 = time.perf_counter()
         classify_regimes(tail, 2000.0)
@@ -149,8 +151,11 @@ def run_bench(sizes: tuple[int, ...] = (1, 1000, 10000), duration_ms: float = 28
 
 
 def format_bench(res: dict[str, Any]) -> str:
+    mach = res["machine"]
     lines = [f"{res['model']}: {res['duration_ms']:g} ms at dt {res['dt_ms']:g} ms "
-             f"({int(round(res['duration_ms'] / res['dt_ms']))} RK4 steps per member)",
+             f"({int(round(res['duration_ms'] / res['dt_ms']))} RK4 steps per member) on "
+             f"{mach['cpu']}, LLVM target {mach['llvm_target'] or '?'} "
+             f"({mach['vector_bits']}-bit vectors)",
              f"{'members':>9} {'seconds':>9} {'members/s':>11} {'M steps/s':>10} "
              f"{'sim s/s':>9} {'peak MB':>8}"]
     for r in res["runs"]:
