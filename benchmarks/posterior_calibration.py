@@ -5,8 +5,8 @@ highest-density regions (Hermans et al. 2022), SBC rank histograms of Q_lr and Q
 (Talts et al. 2018), the top-class accuracy and Brier score against the prior's base
 rates, the mean region widths; the same on the 8 calibration twins beside the profile
 region's numbers (benchmarks/results/region_calibration.jsonl) and on the thesis twins;
-the inference time. Writes benchmarks/results/posterior_calibration.json and
-docs/posterior_calibration.png.
+the inference time with the predictive check. Writes
+benchmarks/results/posterior_calibration.json and docs/posterior_calibration.png.
 
     python benchmarks/posterior_calibration.py [--heldout out/population_heldout]
 """
@@ -128,6 +128,9 @@ def twins(est, folder: Path, region_rows: dict[str, dict] | None) -> list[dict]:
         t0 = time.perf_counter()
         post = posterior(wf, estimator=est)
         dt = time.perf_counter() - t0
+        from vfensemble.posterior.check import predictive_check
+
+        chk = predictive_check(np.asarray(wf.data[:512]), est)
         cred = post.credibility(*q_true)
         r95, r50 = post.regions[0.95], post.regions[0.5]
         row = {"twin": csv.stem, "group": meta.get("class", meta.get("group", "")),
@@ -144,7 +147,10 @@ def twins(est, folder: Path, region_rows: dict[str, dict] | None) -> list[dict]:
                "class_probabilities": post.class_probabilities,
                "p_true_class": post.class_probabilities[true_class],
                "top_class": max(post.class_probabilities, key=post.class_probabilities.get),
-               "inference_s": dt}
+               "inference_s": dt,
+               "check": {k: chk[k] for k in ("passed", "p_value", "best_misfit_px",
+                                            "wall_s") if k in chk},
+               "inference_with_check_s": dt + chk["wall_s"]}
         if region_rows and csv.stem in region_rows:
             r = region_rows[csv.stem]
             row["profile"] = {"covers": bool(r["covers_Q_lr"] and r["covers_Q_ap"]),
@@ -303,13 +309,13 @@ def main() -> None:
             if line.strip():
                 r = json.loads(line)
                 region_rows[r["twin"]] = r
+    from vfensemble.kernels import init
+
+    init("cpu", None)
     cal = twins(est, CALIBRATION_DIR, region_rows)
     thesis = twins(est, SYNTHETIC_DIR, None)
     res["calibration_twins"] = cal
     res["thesis_twins"] = thesis
-    from vfensemble.kernels import init
-
-    init("cpu", None)
     res["lookalike_twins"] = twins(est, lookalike_waveforms(ROOT / "out" / "lookalike_twins"),
                                    None)
 
@@ -322,6 +328,9 @@ def main() -> None:
                 "top_class_right": int(sum(r["top_class"] == r["plane_class"] for r in rows)),
                 "mean_p_true_class": float(np.mean([r["p_true_class"] for r in rows])),
                 "mean_inference_s": float(np.mean([r["inference_s"] for r in rows])),
+                "max_inference_with_check_s": float(max(r["inference_with_check_s"]
+                                                        for r in rows)),
+                "check_passed": int(sum(bool(r["check"]["passed"]) for r in rows)),
                 "profile": ({"covered": int(sum(r["profile"]["covers"] for r in with_prof)),
                              "mean_width_Q_lr": float(np.mean(
                                  [r["profile"]["width_Q_lr"] for r in with_prof])),

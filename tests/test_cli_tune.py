@@ -350,6 +350,8 @@ def test_tune_leads_with_the_posterior(post_out):
     assert table.num_rows == post["samples"]
     md = (out / "report.md").read_text()
     assert md.index("## Posterior") < md.index("method **")
+    entities = read_recording(out / "tuning.rrd")
+    assert "/posterior/plane/draws" in entities and "/region/plane/grid" not in entities
 
 
 def test_classify_tuned_and_map_overlay_read_the_posterior(post_out, tmp_path):

@@ -273,8 +273,18 @@ def run(target, ps, spec, out: Path, shown: Path | None = None,
     write_tuning(out / "tuning.rrd", history=res.tracker.history, exp=exp_al, model=mod_al,
                  fs_hz=target.fs_hz, channels=list(target.channels),
                  trajectory=res.trajectory, columns=layout(best.n).columns, report_md=md,
-                 title=f"tune {target.source}", region=res.region)
+                 title=f"tune {target.source}", region=res.region,
+                 posterior=_posterior_panel(answer))
     echo(summary_text(rep, shown or out))
+
+
+def _posterior_panel(answer: tuple | None) -> dict | None:
+    """What tuning.rrd draws of the posterior (`recording.tuning.write_tuning`)."""
+    if answer is None or answer[0] is None:
+        return None
+    post = answer[0]
+    return {"samples": post.samples, "log_density": post.log_density,
+            "thresholds": {lv: r.log_threshold for lv, r in post.regions.items()}}
 
 
 def summary_text(rep: dict, out: Path) -> str:

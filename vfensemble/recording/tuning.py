@@ -15,6 +15,10 @@ what the colours mean:
   Δχ² axis stops at `PROFILE_TOP` times that line; points above it sit on the top edge and
   keep their value in their hover label.
 
+- `posterior/plane` (when the posterior answered, docs/posterior.md): the posterior draws at
+  their (Q_lr, Q_ap), dark green inside the 50 % highest-density region, light green inside
+  the 95 % one, grey outside (log density on hover), and the densest draw, labelled.
+
 Colours are chosen for the viewer's dark theme: no series or mark is black.
 """
 
@@ -34,6 +38,8 @@ MODEL_RGB = (213, 94, 0)  # vermillion: the model
 
 INSIDE_RGB = (0, 158, 115)
 OUTSIDE_RGB = (170, 170, 170)
+INSIDE_50_RGB = (0, 120, 90)
+INSIDE_95_RGB = (120, 210, 170)
 POINT_RGB = (204, 121, 167)
 BEST_RGB = (240, 228, 66)
 PROFILE_RGB = PALETTE[0]
@@ -66,6 +72,12 @@ def _span(x: np.ndarray) -> tuple[float, float]:
     return (float(x.min()), float(x.max())) if x.size else (1.0, 1.0)
 
 
+def posterior_frame(posterior: dict) -> Frame:
+    """The plane's frame of the posterior panel: the draws' range with a margin."""
+    q = np.asarray(posterior["samples"], dtype=np.float64)
+    return Frame(_pad(*_span(q[:, 0])), _pad(*_span(q[:, 1])), "Q_lr", "Q_ap")
+
+
 def tuning_blueprint(channels: list[str], frames: dict[str, Frame] | None = None
                      ) -> rrb.Blueprint:
     traces = rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/traces/{c}", name=f"{c} (cm)")
@@ -77,7 +89,7 @@ def tuning_blueprint(channels: list[str], frames: dict[str, Frame] | None = None
                         rrb.TimeSeriesView(origin="/parameters", name="parameters"),
                         rrb.TextDocumentView(origin="/report", name="report"))
     views = [traces, spectra, side]
-    if frames is not None:
+    if frames is not None and "plane" in frames:
         top = frames["Q_lr"].y_range[1]
         views.append(rrb.Vertical(
             frames["plane"].view("/region/plane",
@@ -86,8 +98,12 @@ def tuning_blueprint(channels: list[str], frames: dict[str, Frame] | None = None
             *[frames[a].view(f"/region/profile_{a}",
                              f"profile of {a}: Δχ² (axis to {top:.4g}), green inside",
                              "$origin/**") for a in ("Q_lr", "Q_ap")]))
+    if frames is not None and "posterior" in frames:
+        views.append(frames["posterior"].view(
+            "/posterior/plane", "posterior (Q_lr, Q_ap): dark green 50 %, light green 95 % "
+            "region, grey outside", "$origin/**"))
     # The region's column is the tune's result: a little wider than the others.
-    shares = [1.0, 1.0, 1.0, 1.4][:len(views)]
+    shares = [1.0, 1.0, 1.0, 1.4, 1.4][:len(views)]
     return rrb.Blueprint(rrb.Horizontal(*views, column_shares=shares), collapse_panels=True)
 
 
@@ -167,16 +183,37 @@ def _series(rec: rr.RecordingStream, entity: str, timeline: str, index: np.ndarr
                      columns=rr.Scalars.columns(scalars=values))
 
 
+def _log_posterior(rec: rr.RecordingStream, posterior: dict, frame: Frame) -> None:
+    """The posterior draws on the plane (module docstring)."""
+    q = np.asarray(posterior["samples"], dtype=np.float64)
+    ld = np.asarray(posterior["log_density"], dtype=np.float64)
+    thr = posterior["thresholds"]
+    colors = np.where((ld >= thr[0.5])[:, None], INSIDE_50_RGB,
+                      np.where((ld >= thr[0.95])[:, None], INSIDE_95_RGB, OUTSIDE_RGB))
+    view_coordinates(rec, "posterior/plane")
+    send_frame(rec, "posterior/plane/frame", frame, grid=True)
+    _marks(rec, "posterior/plane/draws", frame, q[:, 0], q[:, 1], colors.astype(np.uint8),
+           [f"Q_lr {a:.4g}, Q_ap {b:.4g}, log density {d:.3g}"
+            for a, b, d in zip(q[:, 0], q[:, 1], ld, strict=True)], 1.5)
+    i = int(np.argmax(ld))
+    send_labelled_points(rec, "posterior/plane/mode", frame, [q[i, 0]], [q[i, 1]],
+                         ["densest draw"], colors=[BEST_RGB], radius_pt=5.0)
+
+
 def write_tuning(path: str | Path, *, history: list[dict], exp: np.ndarray,
                  model: np.ndarray, fs_hz: float, channels: list[str],
                  trajectory: list[dict], columns: list[str], report_md: str,
-                 title: str = "tuning", region=None) -> Path:
+                 title: str = "tuning", region=None, posterior: dict | None = None) -> Path:
     """Write the recording atomically. `exp`, `model` (L, C) are the aligned final pair;
-    `history` the per-call records of the tracker; `trajectory` the best sets in order."""
+    `history` the per-call records of the tracker; `trajectory` the best sets in order;
+    `posterior`: {"samples" (S, 2), "log_density" (S,), "thresholds" {0.5: .., 0.95: ..}}
+    of the posterior draws, drawn on their own plane."""
     from ..analysis import amplitude_spectrum
     from ._core import send_series
 
     frames = region_frames(region) if region is not None else None
+    if posterior is not None:
+        frames = {**(frames or {}), "posterior": posterior_frame(posterior)}
     with recording_file(path, tuning_blueprint(channels, frames),
                         recording_name=title) as rec:
         calls = np.array([h["call"] for h in history], dtype=np.int64)
@@ -209,6 +246,8 @@ def write_tuning(path: str | Path, *, history: list[dict], exp: np.ndarray,
         send_markdown(rec, "report", report_md)
         if region is not None:
             _log_region(rec, region, frames)
+        if posterior is not None:
+            _log_posterior(rec, posterior, frames["posterior"])
     return Path(path)
 
 
