@@ -207,6 +207,30 @@ def figure(res: dict, ev: dict, probs: np.ndarray, truth: np.ndarray, path: Path
     fig.savefig(path, dpi=110)
 
 
+def check_false_alarms(path: Path, n: int) -> dict:
+    """The predictive check on the first n held-out patients (in the population by
+    construction): the fraction it fails is its false-alarm rate, the fraction of ordinary
+    patients `tune` would send to the profile region."""
+    from vfensemble.kernels import init
+    from vfensemble.posterior.check import load_bank, predictive_check
+
+    init("cpu", None)
+    df, _ = heldout(path)
+    ok = df["sustained"].to_numpy() & np.isfinite(df[list(FEATURES)].to_numpy()).all(axis=1)
+    feats = df.loc[ok, list(FEATURES)].to_numpy(dtype=np.float64)[:n]
+    est, bank = load_estimator(), load_bank()
+    p, wall = [], []
+    for i, f in enumerate(feats):
+        c = predictive_check(None, est, bank, seed=i, feats=f)
+        p.append(c["p_value"])
+        wall.append(c["wall_s"])
+    p = np.array(p)
+    return {"patients": int(len(p)), "failed": int((p < 0.01).sum()),
+            "false_alarm_rate": float((p < 0.01).mean()),
+            "p_value_percentiles_5_50_95": np.percentile(p, [5, 50, 95]).tolist(),
+            "mean_wall_s": float(np.mean(wall))}
+
+
 def prior_figure(sweep: Path, path: Path) -> dict:
     """The prior's implied distribution on the plane: the training population's members,
     sustained ones by their plane class, the others grey; returns the numbers drawn."""
@@ -255,11 +279,20 @@ def main() -> None:
                     default=ROOT / "benchmarks" / "results" / "posterior_calibration.json")
     ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "posterior_calibration.png")
     ap.add_argument("--training", type=Path, default=ROOT / "out" / "population")
+    ap.add_argument("--check-patients", type=int, default=0,
+                    help="only run the predictive check on the first N held-out patients "
+                         "(its false-alarm rate) and add it to an existing --json")
     ap.add_argument("--markdown", action="store_true",
                     help="print the docs tables of an existing --json and stop")
     args = ap.parse_args()
     if args.markdown:
         print(markdown(json.loads(args.json.read_text())))
+        return
+    if args.check_patients:
+        res = json.loads(args.json.read_text())
+        res["predictive_check_heldout"] = check_false_alarms(args.heldout, args.check_patients)
+        write_json_atomic(args.json, res)
+        print(json.dumps(res["predictive_check_heldout"], indent=1))
         return
     est = load_estimator()
     df, sweep_s = heldout(args.heldout)

@@ -250,3 +250,17 @@ def test_answer_block_passes_on_a_twin_and_refuses_another_rate(twin, tmp_path):
     assert none is None and refused["predictive_check"]["passed"] is False
     assert "supports 2000 Hz only" in refused["refused"]
     assert "refused" in posterior_lines(refused)[0]
+
+
+def test_the_check_of_features_alone_has_no_time_domain_misfit(twin):
+    from vfensemble.kernels import init
+    from vfensemble.posterior import load_estimator
+    from vfensemble.posterior.check import predictive_check
+
+    init("cpu", None)
+    est = load_estimator()
+    f = features(twin.data[None, :512], 2000.0)[0]
+    c = predictive_check(None, est, k=40, feats=f)
+    assert c["passed"] and "best_misfit_px" not in c and c["replicates"] == 40
+    full = predictive_check(twin.data[:512], est, k=40)
+    assert full["p_value"] == c["p_value"] and full["best_misfit_px"] > 0

@@ -82,11 +82,13 @@ def regenerate(bank: Bank, ids: np.ndarray):
     return Ensemble.from_factors(df, where="posterior check"), lat, prior
 
 
-def predictive_check(frames: np.ndarray, est: Estimator, bank: Bank | None = None,
-                     k: int = K, seed: int = 0) -> dict[str, Any]:
+def predictive_check(frames: np.ndarray | None, est: Estimator, bank: Bank | None = None,
+                     k: int = K, seed: int = 0, feats: np.ndarray | None = None
+                     ) -> dict[str, Any]:
     """The check (module docstring) of waveform `frames` (frames, 6) cm at the estimator's
     frame rate: {"passed", "p_value", "distance", "replicates", "sustained_replicates",
-    "best_misfit_px", "wall_s"}."""
+    "best_misfit_px", "wall_s"}. With `frames` None, of the waveform's features `feats`
+    (F,) alone (no time-domain misfit: the false-alarm measurement on held-out patients)."""
     from ..analysis import least_squares_delay
     from ..analysis.alignment import shift_signal
     from ..run.simulate import simulate
@@ -95,7 +97,7 @@ def predictive_check(frames: np.ndarray, est: Estimator, bank: Bank | None = Non
     t0 = time.perf_counter()
     bank = bank or load_bank(est.meta["name"])
     fs = float(est.meta["frame_rate_hz"])
-    f_obs = features(frames[None], fs)
+    f_obs = features(frames[None], fs) if frames is not None else np.asarray(feats)[None]
     c_obs = bank.project(f_obs, est)[0]
     near = np.argsort(((bank.coords - c_obs) ** 2).sum(axis=1))[:k]
     ens, lat, prior = regenerate(bank, bank.ids[near])
@@ -130,11 +132,11 @@ def predictive_check(frames: np.ndarray, est: Estimator, bank: Bank | None = Non
         p = float((d_rep >= d_obs).mean())
         out.update({"passed": bool(p >= P_MIN), "p_value": p, "distance": d_obs,
                     "distance_replicates_median": float(np.median(d_rep))})
-    # A period of delays (and two frames): a replicate starts at its own random phase.
-    span = int(np.ceil(fs / np.exp(f_obs[0, FEATURES.index("log_f0")]))) + 2
-    n_w = frames.shape[0] - span - 4
     good = np.flatnonzero(ok)
-    if good.size:
+    if good.size and frames is not None:
+        # A period of delays (and two frames): a replicate starts at its own random phase.
+        span = int(np.ceil(fs / np.exp(f_obs[0, FEATURES.index("log_f0")]))) + 2
+        n_w = frames.shape[0] - span - 4
         mod = rep[good]
         tau = least_squares_delay(frames[:n_w], mod, 1, span + 1)
         al = shift_signal(mod, np.arange(n_w)[None, :] + tau[:, None])
