@@ -387,3 +387,23 @@ def test_an_unsupported_frame_rate_falls_back_to_the_profile_region(tmp_path):
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
     assert rep["posterior"]["predictive_check"]["passed"] is False
     assert "asymmetry_region" in rep
+
+
+def test_region_method_both_prints_and_draws_the_two_side_by_side(tmp_path):
+    import pyarrow.parquet as pq
+
+    res = invoke(POST_CAL, "--subject", "H1", "--method", "thesis", "--region-method", "both",
+                 "--region-grid", 2, "--region-iterations", 1, "--noise-px", 1,
+                 "--out", tmp_path / "o")
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert lines[1].startswith("  posterior 50% region: Q_lr [")
+    assert any(ln.startswith("Region at level 0.95") for ln in lines[4:])
+    out = tmp_path / "o"
+    rep = json.loads((out / "report.json").read_text())
+    assert "posterior" in rep and "asymmetry_region" in rep
+    assert pq.read_table(out / "posterior.parquet").column_names[:2] == ["Q_lr", "Q_ap"]
+    assert "profile" in pq.read_table(out / "region.parquet").column_names
+    entities = read_recording(out / "tuning.rrd")
+    assert "/posterior/plane/draws" in entities and "/region/plane/grid" in entities
+    assert "posterior.parquet" in lines[-1]

@@ -11,7 +11,7 @@ from ..run.simulate import DEFAULT_DT_MS
 from ._app import DT_RANGE_MS, app, bounded, default_out, echo, guarded, out_help
 
 OUTPUTS = ("params.toml", "report.json", "report.md", "tuning.rrd", "parsimonious.toml",
-           "region.parquet")
+           "region.parquet", "posterior.parquet")
 OUT_HELP = out_help("tune", "waveform stem")
 
 
@@ -24,6 +24,7 @@ class Method(StrEnum):
 class RegionMethod(StrEnum):
     posterior = "posterior"
     profile = "profile"
+    both = "both"
 
 
 class Model(StrEnum):
@@ -141,7 +142,8 @@ def tune(
         RegionMethod.posterior, "--region-method", help="posterior: the amortized posterior "
         "of the plane under the shipped population prior (docs/posterior.md; seconds), with "
         "the profile region only where its predictive check fails or the waveform is not "
-        "one it supports; profile: the prior-free profile-likelihood region (minutes)."),
+        "one it supports; profile: the prior-free profile-likelihood region (minutes); "
+        "both: the two side by side (report, summary and tuning.rrd)."),
     out: Path = typer.Option(None, "--out", help=OUT_HELP),
 ) -> None:
     """Tune a parameter set and the region of the asymmetry plane the waveform allows;
@@ -181,13 +183,14 @@ def tune(
         with staged_outputs(final, OUTPUTS, keep_on_interrupt=True) as stage:
             init("cpu", None)
             answer = None
-            if region is not None and region_method is RegionMethod.posterior:
+            if region is not None and region_method is not RegionMethod.profile:
                 from dataclasses import replace
 
                 from ..posterior.report import posterior_answer
 
                 answer = posterior_answer(target, seed=seed)
-                if answer[1]["predictive_check"].get("passed"):
+                if (answer[1]["predictive_check"].get("passed")
+                        and region_method is RegionMethod.posterior):
                     spec = replace(spec, region=None)  # the posterior answers
             run(target, ps, spec, stage, shown=final, answer=answer)
 
@@ -253,8 +256,10 @@ def run(target, ps, spec, out: Path, shown: Path | None = None,
 
         post, block = answer
         rep = {"posterior": block, **rep}  # the posterior leads the report
-        if post is not None and res.region is None:
-            write_samples(out / "region.parquet", post)
+        if post is not None:
+            # The draws are the region's file, or beside the profile region's grid.
+            write_samples(out / ("region.parquet" if res.region is None else
+                                 "posterior.parquet"), post)
     write_json_atomic(out / "report.json", rep)
     md = report_markdown(rep)
     if answer is not None:
@@ -314,9 +319,11 @@ def summary_text(rep: dict, out: Path) -> str:
                  f"{_fmt(f.get('A_err_max_cm'), '.4f')} cm  tolerances "
                  f"{'met' if f['reached_tolerances'] else 'NOT met'}")
     lines.append("  best fit " + q if "asymmetry_region" in rep else "  " + q)
+    drawn = "regions" in rep.get("posterior", {})
     extra = (", parsimonious.toml, region.parquet" if "asymmetry_region" in rep else
-             ", region.parquet (posterior draws)" if "regions" in rep.get("posterior", {})
-             else "")
+             ", region.parquet (posterior draws)" if drawn else "")
+    if drawn and "asymmetry_region" in rep:
+        extra += ", posterior.parquet"
     lines.append(f"wrote {out}/params.toml, report.json, report.md, tuning.rrd{extra}")
     return "\n".join(lines)
 
