@@ -1,7 +1,7 @@
 """Train the posterior estimator (vfensemble/posterior/estimator.py) on a population sweep.
 
     pip install -e ".[train]"
-    vfensemble sweep --spec population --out out/population      # or: --resume
+    vfensemble sweep population --out out/population      # or: --resume
     python tools/train_posterior.py out/population [--out vfensemble/data/posterior]
 
 The training set is every sustained member of the sweep (a member that does not sustain
