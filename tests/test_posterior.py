@@ -181,6 +181,11 @@ def test_posterior_of_a_twin_has_nested_regions_and_class_probabilities(twin):
     assert r95.pieces and sum(p["mass"] for p in r95.pieces) == pytest.approx(0.95, abs=0.05)
     assert sum(post.class_probabilities.values()) == pytest.approx(1.0)
     assert (post.samples >= 1.0 - post.mixture.eps).all()
+    # The shipped estimator pools its networks: every one's components, equal weights.
+    est = post.estimator
+    k = int(est.meta["components"])
+    assert post.mixture.weights.shape[1] == k * (1 + len(est.meta.get("ensemble", ())))
+    assert post.mixture.weights.sum() == pytest.approx(1.0)
     d = post.to_dict()
     assert set(d["regions"]) == {"0.5", "0.95"} and "population" in d["prior"]
     # The same seed gives the same answer.

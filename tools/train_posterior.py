@@ -2,14 +2,21 @@
 
     pip install -e ".[train]"
     vfensemble sweep population --out out/population      # or: --resume
-    python tools/train_posterior.py out/population [--out vfensemble/data/posterior]
+    for s in 1 2 3 4; do python tools/train_posterior.py out/population --seed $s \
+        --out out/est_s$s; done
+    python tools/train_posterior.py out/population --out vfensemble/data/posterior \
+        --pool out/est_s1 out/est_s2 out/est_s3 out/est_s4     # (the shipped: --epochs 25
+        # --batch 2048 --lr 3e-3 for every seed)
 
 The training set is every sustained member of the sweep (a member that does not sustain
 has no waveform to see; the sustained fraction is reported) and its mirror image (left and
 right folds exchanged: the same (Q_lr, Q_ap), `observe.mirror_features`). 5 % of the
 members (by member id, both images) are the validation set that picks the epoch kept.
-Reproducible: torch and NumPy seeded, 2 threads; the time is written in the .json. Also
-writes the predictive check's bank (`<name>_bank.npz`, `posterior.check.build_bank`).
+Reproducible: torch and NumPy seeded, 2 threads; the time is written in the .json. `--pool`
+adds the networks trained in other folders (other seeds) as `<name>_s<i>.npz`, pooled with
+equal weight at inference (a deep ensemble, `estimator.Estimator`); then the temperature is
+chosen for the pool on the validation members, and the predictive check's bank is written
+(`<name>_bank.npz`, `posterior.check.build_bank`).
 """
 
 from __future__ import annotations
@@ -55,6 +62,8 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=1024)
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--pool", type=Path, nargs="*", default=[],
+                    help="folders of networks trained alike with other seeds, to pool")
     args = ap.parse_args()
     torch.manual_seed(args.seed)
     torch.set_num_threads(2)
@@ -153,8 +162,31 @@ def main() -> None:
     (args.out / f"{args.name}.json").write_text(json.dumps(meta, indent=1) + "\n")
     print(f"trained on {meta['training_rows']} rows in {train_s:.0f} s; best validation "
           f"NLL {best:.4f}; wrote {args.out / args.name}.npz")
+    if args.pool:
+        pool(args.out, args.name, args.pool)
     write_temperature(args.sweep, args.out, args.name)
     write_bank(args.sweep, args.out, args.name)
+
+
+def pool(out: Path, name: str, folders: list[Path]) -> None:
+    """Copy each folder's `<name>.npz` beside ours as `<name>_s<i>.npz` and list them in
+    our .json (`ensemble`), with their seeds, validation NLLs and training times."""
+    import shutil
+
+    path = out / f"{name}.json"
+    meta = json.loads(path.read_text())
+    files, seeds, nll, secs = [], [meta["seed"]], [meta["best_validation_nll"]], [
+        meta["train_s"]]
+    for i, d in enumerate(folders, start=1):
+        other = json.loads((d / f"{name}.json").read_text())
+        shutil.copyfile(d / f"{name}.npz", out / f"{name}_s{i}.npz")
+        files.append(f"{name}_s{i}.npz")
+        seeds.append(other["seed"])
+        nll.append(other["best_validation_nll"])
+        secs.append(other["train_s"])
+    meta.update({"ensemble": files, "ensemble_seeds": seeds, "ensemble_validation_nll": nll,
+                 "ensemble_train_s": secs})
+    path.write_text(json.dumps(meta, indent=1) + "\n")
 
 
 TEMPERATURES = (1.0, 1.05, 1.1, 1.15, 1.2, 1.3)

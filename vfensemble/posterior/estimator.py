@@ -76,28 +76,39 @@ class Mixture:
 
 @dataclass(frozen=True)
 class Estimator:
-    """A trained network (module docstring) and what it supports (`meta`)."""
+    """A trained network (module docstring) and what it supports (`meta`); with
+    `meta["ensemble"]`, also the other networks trained alike with other seeds, whose
+    mixtures are pooled with equal weight (a deep ensemble, Lakshminarayanan et al. 2017:
+    where the networks disagree, off the training population, the pooled posterior widens)."""
 
     weights: dict[str, np.ndarray]
     meta: dict[str, Any]
     path: Path
+    others: tuple[dict[str, np.ndarray], ...] = ()
 
     @property
     def eps(self) -> float:
         return float(self.meta["eps"])
 
-    def mixture(self, feats: np.ndarray) -> Mixture:
-        """The posterior mixtures of feature rows (N, F) (NaN entries read as the training
-        mean: the network saw them as 0 after standardization)."""
-        w = self.weights
-        x = (np.asarray(feats, dtype=np.float64) - w["feat_mean"]) / w["feat_std"]
+    def _one(self, w: dict[str, np.ndarray], feats: np.ndarray) -> Mixture:
+        # Every network standardizes with the first one's statistics: the same rows.
+        x = (feats - self.weights["feat_mean"]) / self.weights["feat_std"]
         x = np.clip(np.nan_to_num(x, nan=0.0), -8.0, 8.0)
-        n_layers = int(self.meta["hidden_layers"])
-        for i in range(n_layers):
+        for i in range(int(self.meta["hidden_layers"])):
             x = x @ w[f"W{i}"].T.astype(np.float64) + w[f"b{i}"]
             x = x / (1.0 + np.exp(-x))  # SiLU
         out = x @ w["Wout"].T.astype(np.float64) + w["bout"]
-        mix = heads(out, int(self.meta["components"]), self.eps)
+        return heads(out, int(self.meta["components"]), self.eps)
+
+    def mixture(self, feats: np.ndarray) -> Mixture:
+        """The posterior mixtures of feature rows (N, F) (NaN entries read as the training
+        mean: the network saw them as 0 after standardization)."""
+        feats = np.asarray(feats, dtype=np.float64)
+        parts = [self._one(w, feats) for w in (self.weights, *self.others)]
+        m = len(parts)
+        mix = Mixture(np.concatenate([p.weights for p in parts], axis=1) / m,
+                      np.concatenate([p.means for p in parts], axis=1),
+                      np.concatenate([p.chol for p in parts], axis=1), self.eps)
         # The temperature chosen on the validation members (`meta["temperature_rule"]`):
         # every component's spread × T.
         t = float(self.meta.get("temperature", 1.0))
@@ -128,10 +139,14 @@ def load_estimator(name: str = "population") -> Estimator:
         known = ", ".join(sorted(q.stem for q in MODELS_DIR.glob("*.npz"))) or "none"
         raise SpecError(f"posterior estimator {name!r}: no such file (shipped: {known})")
     meta = json.loads(npz.with_suffix(".json").read_text())
-    with np.load(npz) as z:
-        weights = {k: z[k].astype(np.float64) if z[k].dtype.kind == "f" else z[k]
-                   for k in z.files}
-    return Estimator(weights, meta, npz)
+
+    def read(path: Path) -> dict[str, np.ndarray]:
+        with np.load(path) as z:
+            return {k: z[k].astype(np.float64) if z[k].dtype.kind == "f" else z[k]
+                    for k in z.files}
+
+    others = tuple(read(npz.parent / f) for f in meta.get("ensemble", ()))
+    return Estimator(read(npz), meta, npz, others)
 
 
 def hdr_threshold(log_dens_samples: np.ndarray, level: float) -> np.ndarray:
