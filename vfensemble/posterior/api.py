@@ -61,9 +61,12 @@ class Posterior:
     def to_dict(self) -> dict[str, Any]:
         """The "posterior" block of report.json (without the predictive check)."""
         m = self.estimator.meta
-        return {"method": (f"amortized neural posterior (mixture density network on "
-                           f"{len(m['features'])} waveform features, trained on "
-                           f"{m['training_rows']} simulated patients)"),
+        nets = 1 + len(m.get("ensemble", ()))
+        what = "mixture density network" if nets == 1 else (
+            f"ensemble of {nets} mixture density networks")
+        return {"method": (f"amortized neural posterior ({what} on {len(m['features'])} "
+                           f"waveform features, trained on {m['training_rows']} rows of "
+                           f"simulated patients and their mirror images)"),
                 "prior": f"{m['prior']} (vfensemble/data/{m['prior_file']})",
                 "regions": {f"{lv:g}": r.to_dict() for lv, r in self.regions.items()},
                 "class_probabilities": dict(self.class_probabilities),
