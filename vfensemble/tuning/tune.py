@@ -34,31 +34,44 @@ GLOBAL_BUDGET = 6000
 def tune(target: Waveform, start: ParameterSet, spec: TuneSpec | None = None, *,
          on_improve: Callable[[ParameterSet, dict, str], None] | None = None,
          **options: Any) -> TuneResult:
-    """Tune `start` to `target` (cm) as `spec` says (a `TuneSpec`, or its fields as keyword
-    `options`: `tune(wf, ps, method="global", budget=600)`); `on_improve(set, row, stage)`
-    after every improvement (the CLI writes params.toml from it).
+    """Tune the parameter set `start` until its observed edges match `target`.
 
-    Method thesis, global or both. `region` (a `RegionSpec`): then the region of the
-    (Q_lr, Q_ap) plane the waveform allows (`region.profile_region` around the tuned set,
-    the other starts' sets and the near-optimal sets farthest from it on the plane) is
-    computed too, `TuneResult.region`, and the report leads with it (`report.add_region`);
-    the CLI's default. Method both then runs the global search after the thesis stages
-    even when they reach the tolerances.
+    What runs is chosen by `spec` (a `TuneSpec`), or by its fields given as keyword
+    `options`, e.g. `tune(wf, ps, method="global", budget=600)`:
 
-    `data_start`: first move `start` to the data-driven start (`start.py`: rest positions,
-    per-fold and common scalings, ζ_closed and Ps estimated from the waveform), and the
-    global search from there (the thesis stages, whose σ and ρ steps the start already
-    takes, are not run); the start, the global search, the region and the final report
-    then use `objective.SETTLED` (60 ms onset dropped), and the global search searches
-    WIDE_DIMENSIONS (d per layer, ζ) with a step of DATA_START_SIGMA around the start
-    (`TuneSpec.fit`, `TuneSpec.search`).
+    - `method`: "thesis" (the staged tuning of the thesis, docs/tuning.md), "global" (the
+      batched global search) or "both" (the global search after the thesis stages even when
+      they reach their tolerances).
+    - `region` (a `RegionSpec`): the profile-likelihood region of the (Q_lr, Q_ap) plane the
+      waveform allows is computed too (`TuneResult.region`), and the report leads with it.
+      The CLI asks for it by default; its `--region-method posterior` (the default) answers
+      with the amortized posterior instead (`vfensemble.posterior`, docs/posterior.md) and
+      keeps this region as the fallback.
+    - `data_start`: first move `start` to the data-driven start (rest positions, per-fold
+      and common scalings, ζ_closed and Ps estimated from the waveform), then search from
+      there with the onset dropped (`objective.SETTLED`) over the wide dimensions.
+    - `starts`: that many global searches (seeds seed, seed + 1, ...), the budget split
+      evenly, the lowest J kept; their near-optimal members give the uncertainty.
+    - `time_weight`: w of the time-domain term of the objective J (docs/tuning.md).
+    - `noise` (a `Noise`): the camera noise σ (cm) the region and the report's noise floor
+      use; not given: the region estimates it from the best fit and says so.
 
-    `starts`: that many global searches (seeds seed, seed + 1, ...), the budget split
-    evenly, the lowest J kept (`_portfolio`); the near-optimal members of all of them give
-    the uncertainty (measured on the twins: docs/tuning.md). `time_weight`: w of the
-    time-domain term of J for every objective of the tune. `noise` (a `Noise`): the camera
-    noise the region and the report's noise floor use (not given: the region estimates it
-    from the best fit, the report uses one pixel)."""
+    Args:
+        target: the experiment, six edge waveforms (samples, 2n) in cm at its frame rate.
+        start: the set the search starts from (n segments per fold matching `target`).
+        spec: the frozen tuning configuration; None: `TuneSpec` built from `options`.
+        on_improve: called as `on_improve(set, row, stage)` after every improvement of the
+            best set (the CLI writes params.toml from it, so an interrupted tune keeps it).
+        **options: `TuneSpec` fields, when `spec` is None.
+
+    Returns:
+        TuneResult: the best set, every stage's result, the report dict (report.json's
+        content), the objective history, the near-optimal members and, if asked, the region.
+
+    Raises:
+        SpecError: `target` has 2m channels for a model of n != m segments, or is not in cm
+            (pixel waveforms need a stated scale first), or an option is out of range.
+    """
     spec = TuneSpec.of(spec, **options)
     if target.data.shape[1] != 2 * start.n:
         raise SpecError(f"{target.source}: {target.data.shape[1]} channels, but the model has "
