@@ -45,6 +45,19 @@ def test_a_named_target_the_host_cannot_run_is_refused():
     tg.check_request("x86-64-v3", "v4")  # a lower level is allowed
 
 
+@pytest.mark.skipif(not X86_LINUX, reason="x86-64 Linux only")
+def test_a_bad_target_name_is_one_line_and_exit_2(tmp_path):
+    env = {**os.environ, tg.ENV: "pentium-mmx-turbo", "VFENSEMBLE_CACHE": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-m", "vfensemble", "simulate", "--duration", "5",
+                          "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                         env=env, timeout=300)
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.strip().splitlines() == [
+        f"error: {tg.ENV}='pentium-mmx-turbo': not an x86-64 CPU name of LLVM 15 that this "
+        "module knows (use auto, host, x86-64-v3, x86-64-v4 or knl)"]
+    assert not (tmp_path / "out").exists()
+
+
 def test_host_level_from_cpuinfo(tmp_path):
     info = tmp_path / "cpuinfo"
     info.write_text("processor\t: 0\nflags\t\t: " + " ".join(sorted(ZEN5_FLAGS)) + "\n")

@@ -36,6 +36,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..errors import SpecError
+
 ENV = "VFENSEMBLE_LLVM_CPU"
 SYMBOL = b"_ZN4llvm3sys14getHostCPUNameEv"  # llvm::sys::getHostCPUName()
 
@@ -189,13 +191,13 @@ def _override(address: int, name: str) -> None:
 def check_request(name: str, level: str) -> None:
     """Refuse a named target that is unknown here or needs instructions the host lacks."""
     if name not in AVX2_NAMES | {"x86-64", "x86-64-v2", "generic"}:
-        raise ValueError(f"{ENV}={name!r}: not an x86-64 CPU name of LLVM 15 that this "
+        raise SpecError(f"{ENV}={name!r}: not an x86-64 CPU name of LLVM 15 that this "
                          f"module knows (use auto, host, x86-64-v3, x86-64-v4 or knl)")
     needs = "v4" if name in AVX512_NAMES | {"knl", "knm"} else (
         "v3" if name in AVX2_NAMES else "v2/v1")
     order = ["v2/v1", "v3", "v4"]
     if order.index(needs) > order.index(level):
-        raise ValueError(f"{ENV}={name!r}: this CPU lacks that target's vector instructions "
+        raise SpecError(f"{ENV}={name!r}: this CPU lacks that target's vector instructions "
                          f"(it is x86-64-{level}, {name} needs x86-64-{needs})")
 
 
@@ -206,8 +208,8 @@ def configure(request: str | None = None) -> Target:
     """Decide, and apply before `ti.init`, the CPU that Taichi's LLVM compiles for.
 
     Idempotent: the first call decides for the process. `request` defaults to
-    $VFENSEMBLE_LLVM_CPU, else "auto". Raises ValueError for a named CPU whose vector
-    features the host lacks."""
+    $VFENSEMBLE_LLVM_CPU, else "auto". Raises SpecError (a ValueError) for a name this
+    module does not know or whose vector instructions the host lacks."""
     if "target" in _state:
         return _state["target"]
     request = (request or os.environ.get(ENV) or "auto").strip()
