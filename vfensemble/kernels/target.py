@@ -29,12 +29,15 @@ is refused).
 from __future__ import annotations
 
 import ctypes
+import mmap
 import os
 import platform
 import struct
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from ..errors import SpecError
 
@@ -70,8 +73,6 @@ class Target:
     llvm_name: str  # LLVM's own name of the host ("generic" if it does not know it)
     name: str  # the name in force
     level: str  # the host's x86-64 level: "v4", "v3", "v2/v1" or the machine ("aarch64")
-    overridden: bool
-    note: str = ""  # why no override was made, where that matters
 
     @property
     def vector_bits(self) -> int:
@@ -120,26 +121,35 @@ def choose(llvm_name: str, flags: frozenset[str], request: str = "auto") -> str 
     return None
 
 
-def _symbol_offset(path: Path, symbol: bytes) -> tuple[int, int] | None:
-    """(value, size) of `symbol` in the ELF file's .symtab, or None."""
-    with open(path, "rb") as fh:
-        data = fh.read()
-    if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:  # 64-bit little-endian
-        return None
-    (shoff,) = struct.unpack_from("<Q", data, 0x28)
-    shentsize, shnum = struct.unpack_from("<HH", data, 0x3A)
-    sections = [struct.unpack_from("<IIQQQQIIQQ", data, shoff + i * shentsize)
-                for i in range(shnum)]
-    for sh in sections:
-        if sh[1] != 2:  # SHT_SYMTAB
-            continue
-        str_off = sections[sh[6]][4]
-        off, size, ent = sh[4], sh[5], sh[9]
-        for k in range(size // ent):
-            st_name, _, _, _, value, st_size = struct.unpack_from("<IBBHQQ", data, off + k * ent)
-            end = data.find(b"\0", str_off + st_name)
-            if data[str_off + st_name:end] == symbol:
-                return value, st_size
+# an ELF64 symbol table entry: st_name, st_info, st_other, st_shndx, st_value, st_size
+_SYM = np.dtype([("name", "<u4"), ("info", "u1"), ("other", "u1"), ("shndx", "<u2"),
+                 ("value", "<u8"), ("size", "<u8")])
+
+
+def _symbol_value(path: Path, symbol: bytes) -> int | None:
+    """The value (offset in the file's image) of `symbol` in the ELF file's .symtab, or None.
+
+    Taichi's library is about 90 MB with some 90,000 symbols: it is mapped, not read, and
+    its table searched as one array (a few ms on every start instead of 0.1 s)."""
+    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as data:
+        if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:  # 64-bit little-endian
+            return None
+        (shoff,) = struct.unpack_from("<Q", data, 0x28)
+        shentsize, shnum = struct.unpack_from("<HH", data, 0x3A)
+        sections = [struct.unpack_from("<IIQQQQIIQQ", data, shoff + i * shentsize)
+                    for i in range(shnum)]
+        for sh in sections:
+            if sh[1] != 2 or sh[9] != _SYM.itemsize:  # SHT_SYMTAB
+                continue
+            str_off, str_size = sections[sh[6]][4], sections[sh[6]][5]
+            names = np.frombuffer(data, _SYM, sh[5] // sh[9], sh[4])["name"].copy()
+            at = data.find(b"\0" + symbol + b"\0", str_off, str_off + str_size)
+            while at >= 0:  # the name's offset in the string table, as a symbol refers to it
+                hit = np.flatnonzero(names == at + 1 - str_off)
+                if hit.size:
+                    row = sh[4] + int(hit[0]) * sh[9]
+                    return int(struct.unpack_from("<Q", data, row + 8)[0])
+                at = data.find(b"\0" + symbol + b"\0", at + 1, str_off + str_size)
     return None
 
 
@@ -210,44 +220,43 @@ def configure(request: str | None = None) -> Target:
     Idempotent: the first call decides for the process. `request` defaults to
     $VFENSEMBLE_LLVM_CPU, else "auto". Raises SpecError (a ValueError) for a name this
     module does not know or whose vector instructions the host lacks."""
-    if "target" in _state:
-        return _state["target"]
-    request = (request or os.environ.get(ENV) or "auto").strip()
+    if "target" not in _state:
+        _state["target"] = _decide((request or os.environ.get(ENV) or "auto").strip())
+    return _state["target"]
+
+
+def _warn(reason: str) -> None:
+    print(f"warning: Taichi compiles for LLVM's own choice of CPU ({reason}); kernels may "
+          f"run without the host's vector width", file=sys.stderr)
+
+
+def _decide(request: str) -> Target:
     machine = platform.machine().lower()
     if machine not in ("x86_64", "amd64") or not sys.platform.startswith("linux"):
-        target = Target("", "", machine, False, f"no override on {sys.platform}/{machine}")
-        _state["target"] = target
-        return target
+        return Target("", "", machine)  # nothing to override there
     flags = host_flags()
     level = host_level(flags)
     try:
         path = _library()
-        found = _symbol_offset(path, SYMBOL)
-        if found is None:
+        value = _symbol_value(path, SYMBOL)
+        if value is None:
             raise OSError(f"{SYMBOL.decode()} not in the symbol table of {path}")
-        address = _base_address(path) + found[0]
-        get_name = ctypes.CFUNCTYPE(_StringRef)(address)
-        ref = get_name()
+        address = _base_address(path) + value
+        ref = ctypes.CFUNCTYPE(_StringRef)(address)()
         llvm_name = ctypes.string_at(ref.data, ref.size).decode()
     except (OSError, ValueError) as exc:
-        target = Target("", "", level, False, f"LLVM's host CPU not readable ({exc})")
-        _state["target"] = target
-        return target
+        _warn(f"its name of this CPU is not readable: {exc}")
+        return Target("", "", level)
     name = choose(llvm_name, flags, request)
-    if name is not None:
-        check_request(name, level)
     if name is None or name == llvm_name:
-        target = Target(llvm_name, llvm_name, level, False)
-    else:
-        try:
-            _override(address, name)
-            target = Target(llvm_name, name, level, True)
-        except OSError as exc:
-            print(f"warning: Taichi compiles for LLVM's {llvm_name!r} ({exc}); kernels may "
-                  f"run without the host's vector width", file=sys.stderr)
-            target = Target(llvm_name, llvm_name, level, False, str(exc))
-    _state["target"] = target
-    return target
+        return Target(llvm_name, llvm_name, level)
+    check_request(name, level)
+    try:
+        _override(address, name)
+    except OSError as exc:
+        _warn(str(exc))
+        return Target(llvm_name, llvm_name, level)
+    return Target(llvm_name, name, level)
 
 
 def current() -> Target | None:
