@@ -162,7 +162,7 @@ def iter_chunks(params: ParameterSet | Sequence[ParameterSet] | Ensemble, *,
     bar = Progress(len(ens), "members", enabled=progress)
     n_chunks = -(-len(ens) // size)
 
-    def estimate(chunk_s: float) -> None:  # after the first chunk's first launch only
+    def estimate(chunk_s: float) -> None:  # once, from the first chunk (all chunks alike)
         warn_long_run(chunk_s * n_chunks, f"integrating {len(ens)} member(s) over "
                       f"{n_steps:,} RK4 steps each ({duration_ms:g} ms at dt {dt_ms:g} ms)")
 
