@@ -290,3 +290,23 @@ def test_a_channel_at_double_the_gap_f0_is_flagged(tmp_path):
         assert not medial["agrees"] and any(f.startswith("medial: ") for f in feats["flags"])
     else:  # one of them is 5 % off the gap itself: flagged on its own
         assert any(f.startswith(("left_medial", "right_medial")) for f in feats["flags"])
+
+
+def test_a_clip_the_fft_resolves_still_checks_its_channels(tmp_path):
+    """30 samples at 4000 Hz of 450 Hz (3.4 cycles: the FFT path, as the dev clip clip277 at
+    423 Hz takes): too few cycles for a regime (unavailable, not the 'damped' or 'diverged'
+    that thirds of one cycle each, or pixel magnitudes, would give), and a dorsal edge at
+    twice the gap's f0 is flagged and null in the table, as on a short clip."""
+    wf = short_clip(f=450.0)
+    t = wf.time_ms * 1e-3
+    wf.data[:, 5] = 40.0 + 2.0 * np.sin(2 * np.pi * 900.0 * t)  # right_dorsal, px far off 0
+    r, feats = _analyse(tmp_path, wf)
+    assert not feats["short_clip"] and feats["f0_method"].startswith("interpolated FFT")
+    assert feats["regime"] is None and "4 complete cycles" in feats["unavailable"]["regime"]
+    agreement = feats["agreement"]
+    assert agreement["reference"].startswith("interpolated FFT")
+    assert agreement["reference_hz"] == pytest.approx(450.0, rel=0.03)
+    assert agreement["channels"]["right_dorsal"]["status"] == "double"
+    assert feats["channels"]["right_dorsal"]["f0_hz"] is None
+    assert feats["channels"]["right_medial"]["f0_hz"] == pytest.approx(450.0, rel=0.03)
+    assert "flag: right_dorsal" in r.stdout and agreement["medial_left_right"]["agrees"]

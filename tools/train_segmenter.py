@@ -33,15 +33,18 @@ import torch
 from torch import nn
 
 from vfensemble.hsv.devset import HOLDOUT_IDS, read_recording_folder, recording_folders
+from vfensemble.hsv.masks import to_mask
 from vfensemble.hsv.network import (
     CROP_GAIN,
     CROP_MARGIN_PX,
     INPUT_HW,
     MIN_CROP_PX,
     crop_affine,
+    segment_glottis_network,
     standardise,
     warp_to_input,
 )
+from vfensemble.hsv.video import read_frames
 
 
 def block(c_in: int, c_out: int) -> nn.Sequential:
@@ -205,6 +208,60 @@ def load_split(root: Path, include_holdout: bool = False) -> list[Frame]:
     return out
 
 
+def load_frames_folder(folder: Path) -> list[Frame]:
+    """Single frames of other recordings (`K.png`, `K_seg.png`: the flat layout of
+    `bagls_frames_extra`), each its own recording: its place is its glottis's box, or the
+    frame's middle half when closed (where a crop of a closed frame is drawn)."""
+    out = []
+    for image_file in sorted(folder.glob("*.png")):
+        if image_file.stem.endswith("_seg"):
+            continue
+        image = read_frames(image_file)[0]
+        mask = to_mask(read_frames(folder / f"{image_file.stem}_seg.png")[0])
+        rows, cols = mask.shape
+        box = box_of(mask)
+        place = box or (cols / 4, rows / 4, 3 * cols / 4, 3 * rows / 4)
+        out.append(Frame(image, mask.astype(np.float32), box, place))
+    return out
+
+
+def consistent(masks: np.ndarray, t: int, min_dice: float) -> bool:
+    """Whether frame `t`'s mask agrees with both neighbours' (all three closed, or all open
+    with a Dice of at least `min_dice` with each): a glottis moves little in one frame at
+    3000-8000 frames/s, so a mask that jumps is a mistake of the network, not a motion."""
+    trio = masks[t - 1:t + 2]
+    open_ = trio.any(axis=(1, 2))
+    if not open_.any():
+        return True
+    if not open_.all():
+        return False
+    a = masks[t]
+    for b in (masks[t - 1], masks[t + 1]):
+        if 2.0 * (a & b).sum() / (a.sum() + b.sum()) < min_dice:
+            return False
+    return True
+
+
+def pseudo_labels(folder: Path, model: Path | None, min_dice: float = 0.6) -> list[Frame]:
+    """Pseudo-labelled frames of unlabelled clips of consecutive frames (`clip*.mp4`, the
+    layout of `bagls_clips_dev`): each clip segmented by the network at `model` (the shipped
+    one when None) as `extract` does, keeping the frames whose mask is temporally consistent
+    (`consistent`; first and last frames dropped); the clip's place is the box of all its
+    masks."""
+    out = []
+    for video in sorted(folder.glob("clip*.mp4")):
+        frames = read_frames(video)
+        masks = segment_glottis_network(frames, model)
+        place = box_of(masks.any(axis=0))
+        if place is None:
+            continue
+        for t in range(1, len(frames) - 1):
+            if consistent(masks, t, min_dice):
+                out.append(Frame(frames[t], masks[t].astype(np.float32), box_of(masks[t]),
+                                 place))
+    return out
+
+
 SMALL_PX = 100  # a glottis of fewer native pixels than this is "small" (`--small-weight`)
 
 
@@ -324,6 +381,23 @@ def main() -> None:
     ap.add_argument("--augment-strength", type=float, default=1.0,
                     help="scale of the augmentation's ranges (1: the recipe's); a last, milder "
                          "run fits the frames as they are")
+    ap.add_argument("--extra", type=Path, default=None,
+                    help="a flat folder of single labelled frames of other recordings "
+                         "(bagls_frames_extra): trained on as drawn by --mix")
+    ap.add_argument("--clips", type=Path, default=None,
+                    help="a folder of unlabelled clips of consecutive frames (bagls_clips_dev): "
+                         "pseudo-labelled by --init's network (the shipped one if --init is "
+                         "not an .onnx), temporally consistent frames only")
+    ap.add_argument("--pseudo-min-dice", type=float, default=0.6,
+                    help="a pseudo-labelled frame is kept when its mask has at least this Dice "
+                         "with each neighbour's")
+    ap.add_argument("--mix", default="0.6,0.15,0.25",
+                    help="fractions of samples drawn from the development recordings, --extra "
+                         "and --clips (those given; renormalised)")
+    ap.add_argument("--checkpoint-every", type=int, default=0,
+                    help="every this many steps, export the network to "
+                         "OUT's folder/checkpoints/step_NNNNN.onnx (with its step and seconds "
+                         "in a .json beside it): for a Dice curve scored outside this script")
     # One thread: on 2 shared cores, two OpenMP threads wait on each other (measured 6x slower)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
@@ -340,6 +414,7 @@ def main() -> None:
     weights /= weights.sum()
     print(f"{small.sum()} frames with a glottis below {SMALL_PX} px, sampled with weight "
           f"{args.small_weight}", flush=True)
+    sources, source_p = other_sources(args, weights)
     frozen = args.init is not None and args.init.suffix == ".onnx"
     base = onnx_widths(args.init) if frozen else (8, 16, 32, 64, 128)
     widths = tuple(int(w) for w in args.widths.split(",")) if args.widths else base
@@ -363,12 +438,14 @@ def main() -> None:
     t0 = time.time()
     running = 0.0
     for step in range(args.steps):
-        if args.small_weight == 1.0:  # uniform: the random stream of the earlier runs
-            idx = rng.integers(0, len(frames), size=args.batch)
+        if sources:  # each sample from a source drawn by --mix
+            batch = [draw(sources, source_p, frames, weights, rng) for _ in range(args.batch)]
+        elif args.small_weight == 1.0:  # uniform: the random stream of the earlier runs
+            batch = [frames[i] for i in rng.integers(0, len(frames), size=args.batch)]
         else:
-            idx = rng.choice(len(frames), size=args.batch, p=weights)
-        pairs = [sample(frames[i], rng, rng.random() < args.whole, args.augment_strength)
-                 for i in idx]
+            batch = [frames[i] for i in rng.choice(len(frames), size=args.batch, p=weights)]
+        pairs = [sample(fr, rng, rng.random() < args.whole, args.augment_strength)
+                 for fr in batch]
         x = np.stack([standardise(p[0]) for p in pairs])[:, None].astype(np.float32)
         y = np.stack([p[1] for p in pairs])[:, None].astype(np.float32)
         model.train()
@@ -382,10 +459,58 @@ def main() -> None:
         running = 0.98 * running + 0.02 * loss.item() if step else loss.item()
         if step % 50 == 0 or step == args.steps - 1:
             print(f"step {step} loss {running:.4f} {time.time() - t0:.0f} s", flush=True)
+        if args.checkpoint_every and (step + 1) % args.checkpoint_every == 0:
+            checkpoint(model, args.out.parent / "checkpoints", step + 1, time.time() - t0, x[:4])
+            if frozen:
+                freeze_norms(model)
     model.eval()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), args.out.with_suffix(".pt"))  # for a look with PyTorch
     export(model, args.out, x[:4])  # the last batch's inputs
+
+
+def other_sources(args: argparse.Namespace, weights: np.ndarray
+                  ) -> tuple[list[list[Frame]], np.ndarray]:
+    """The --extra and --clips frames as sources beside the development recordings, with the
+    probability of drawing each source (--mix); none given: ([], [])."""
+    extra = load_frames_folder(args.extra) if args.extra is not None else []
+    init = args.init if args.init is not None and args.init.suffix == ".onnx" else None
+    clips = pseudo_labels(args.clips, init, args.pseudo_min_dice) if args.clips else []
+    if extra:
+        print(f"{len(extra)} frames of other recordings ({args.extra}), "
+              f"{sum(f.box is None for f in extra)} closed", flush=True)
+    if clips:
+        print(f"{len(clips)} pseudo-labelled clip frames ({args.clips}, Dice with neighbours "
+              f">= {args.pseudo_min_dice}), {sum(f.box is None for f in clips)} closed",
+              flush=True)
+    if not extra and not clips:
+        return [], np.array([])
+    mix = np.array([float(v) for v in args.mix.split(",")])
+    use = np.array([True, bool(extra), bool(clips)])
+    p = np.where(use, mix, 0.0)
+    return [[], extra, clips], p / p.sum()
+
+
+def draw(sources: list[list[Frame]], source_p: np.ndarray, frames: list[Frame],
+         weights: np.ndarray, rng: np.random.Generator) -> Frame:
+    """One training frame: a source by `source_p` (0: the development recordings, drawn by
+    `weights`; the others uniformly)."""
+    k = rng.choice(len(source_p), p=source_p)
+    if k == 0:
+        return frames[rng.choice(len(frames), p=weights)]
+    return sources[k][rng.integers(0, len(sources[k]))]
+
+
+def checkpoint(model: nn.Module, folder: Path, step: int, seconds: float, xin: np.ndarray
+               ) -> None:
+    """The network at `step` as folder/step_NNNNN.onnx, with {step, seconds} beside it."""
+    import json
+
+    folder.mkdir(parents=True, exist_ok=True)
+    model.eval()
+    out = folder / f"step_{step:05d}.onnx"
+    export(model, out, xin)
+    out.with_suffix(".json").write_text(json.dumps({"step": step, "seconds": seconds}) + "\n")
 
 
 def export(model: nn.Module, out: Path, xin: np.ndarray) -> None:

@@ -29,8 +29,10 @@ bound), one of 1 to `MIN_FIT_CYCLES` (1.25) cycles gets f0 with a flag (below 1.
 short-clip fit can be biased by more than 5 %); a channel whose own fit holds fewer than
 1.25 cycles has its f0 null with that reason, and the other channels keep theirs.
 
-Channel agreement (short clips, where no regime tells whether the channels vibrate
-together): a channel's f0 is compared with the glottal gap's; one that differs by more than
+Channel agreement (short clips, and clips of 3 to `regimes.MIN_CYCLES` (4) cycles that the
+FFT resolves: where no regime tells whether the channels vibrate together; the regime of
+such a clip is unavailable): a channel's f0 (its short-clip fit, or its FFT line) is
+compared with the glottal gap's (the same estimate of the total gap); one that differs by more than
 `AGREEMENT_TOLERANCE` (5 %) is flagged as half, double or disagreeing, its f0 is null in the
 table (the fitted value stays under `agreement`), and so is a medial left/right pair whose
 f0 differ by more than 5 % of the gap's (flagged; a real left/right frequency difference
@@ -57,6 +59,7 @@ MIN_FFT_CYCLES = 3.0  # the interpolated FFT's own limit (spectra.interpolated_f
 MIN_FIT_CYCLES = 1.25  # below, the short-clip fit is biased by more than 5 % (f0.py)
 ONE_CYCLE = 1.0  # below, the clip is shorter than the period it would measure
 AGREEMENT_TOLERANCE = 0.05  # relative f0 difference from the gap's that is flagged
+DIVERGED_BEYOND = {"cm": 10.0, "mm": 100.0}  # |edge| of a blown-up simulation, per unit
 NOISE_MIN_SAMPLES = 128  # below, the periodogram's bins are mostly the vibration's lines
 
 
@@ -162,10 +165,17 @@ def analyze(wf: Waveform, *, window_ms: float | None = None, n_fft: int | None =
         f_gap, u_gap = short_clip_f0(total_gap, fs, fmin_hz=min(fmin_hz, 0.25 * fs),
                                      fmax_hz=fmax)
         short = short or not (f_gap * n_s / fs >= MIN_FFT_CYCLES)
+    # The regime is a steady-state property: judge it on the last 256 ms of the window at
+    # most, as `simulate`'s summary does, so that a start transient does not make a limit
+    # cycle look irregular. Divergence is a simulation's blow-up (beyond 10 cm, or 100 mm); an
+    # edge measured in pixels has no such bound.
+    tail = x[-max(MIN_SAMPLES, min(n_s, int(round(0.256 * fs)))):]
+    reg = classify_regimes(tail[None], fs, max_abs=DIVERGED_BEYOND.get(u, np.inf))
     unavailable: dict[str, str] = {}
     channels: dict[str, dict[str, float | None]] = {}
     flags: list[str] = []
     agreement: dict[str, Any] | None = None
+    few_cycles = short
     if short:
         duration_ms = 1e3 * n_s / fs
         gap_cycles = f_gap * n_s / fs if np.isfinite(f_gap) else 0.0
@@ -217,6 +227,18 @@ def analyze(wf: Waveform, *, window_ms: float | None = None, n_fft: int | None =
         f0_unc = float(np.median([channels[c]["f0_uncertainty_hz"] or np.nan
                                   for c, k in zip(wf.channels, constant, strict=True) if not k]))
         f0_method = f"interpolated FFT ({window}), median over the channels"
+        # 3 to 4 cycles (a 30-frame clip of a high voice): the FFT resolves each line, but
+        # no regime can be judged (not even damping: a third of the window is about one
+        # cycle, whose peak-to-peak depends on its phase), so the regime is unavailable and
+        # each channel's f0 is held against the gap's as on a short clip.
+        few_cycles = bool(reg.code[0] == UNAVAILABLE or f0 * n_s / fs < MIN_CYCLES)
+        if few_cycles:
+            f_gap = float(interpolated_fft(total_gap, fs, n_fft=n_fft, window=window,
+                                           fmin_hz=fmin_hz).f0_hz)
+            agreement = _channel_agreement(wf.channels, channels, f_gap, h_rect.f0_hz, n_s,
+                                           fs, constant, unavailable, flags,
+                                           reference=f"interpolated FFT ({window}) of the "
+                                                     "total glottal gap")
     for i in np.flatnonzero(constant):
         ch = wf.channels[i]
         channels[ch] = {k: None for k in channels[ch]}
@@ -241,18 +263,13 @@ def analyze(wf: Waveform, *, window_ms: float | None = None, n_fft: int | None =
         unavailable["cycle_metrics"] = (f"fewer than two glottal closures (minima of the total "
                                         f"gap) inside the {1e3 * n_s / fs:.4g} ms window: no "
                                         "complete cycle")
-    # The regime is a steady-state property: judge it on the last 256 ms of the window at
-    # most, as `simulate`'s summary does, so that a start transient does not make a limit
-    # cycle look irregular.
-    tail = x[-max(MIN_SAMPLES, min(n_s, int(round(0.256 * fs)))):]
-    reg = classify_regimes(tail[None], fs)
     regime, period, lr = str(reg.regime[0]), int(reg.period[0]), str(reg.lr_ratio[0])
     noise = [_num(v) for v in reg.noise[0]]
     if n_s < NOISE_MIN_SAMPLES:
         noise = [None] * len(noise)
         unavailable[f"noise_{u}"] = (f"a noise floor needs a periodogram of at least "
                                      f"{NOISE_MIN_SAMPLES} samples; the window has {n_s}")
-    if short or reg.code[0] == UNAVAILABLE:
+    if short or few_cycles:
         regime = period = lr = None
         unavailable["regime"] = (f"needs at least {MIN_CYCLES} complete cycles; the window "
                                  f"holds {n_cycles}")
@@ -290,9 +307,12 @@ def _relation(ratio: float, tol: float) -> str:
 def _channel_agreement(names: list[str], channels: dict[str, dict[str, float | None]],
                        f_ref: float, f_fit: np.ndarray, n_s: int, fs: float,
                        constant: np.ndarray, unavailable: dict[str, str], flags: list[str],
-                       tol: float = AGREEMENT_TOLERANCE) -> dict[str, Any]:
-    """Each channel's short-clip f0 against the gap's `f_ref` (module docstring). Nulls the
-    f0 of a channel that holds fewer than MIN_FIT_CYCLES or disagrees, with its reason in
+                       tol: float = AGREEMENT_TOLERANCE,
+                       reference: str = "short-clip fit of the total glottal gap"
+                       ) -> dict[str, Any]:
+    """Each channel's f0 `f_fit` (its short-clip fit, or its FFT line on a clip of 3 to
+    `MIN_CYCLES` cycles) against the gap's `f_ref` (by `reference`; module docstring). Nulls
+    the f0 of a channel that holds fewer than MIN_FIT_CYCLES or disagrees, with its reason in
     `unavailable`, appends the flags, and returns the `agreement` record."""
     duration_ms = 1e3 * n_s / fs
     per: dict[str, dict[str, Any]] = {}
@@ -340,7 +360,7 @@ def _channel_agreement(names: list[str], channels: dict[str, dict[str, float | N
     # measurement by itself) lands within the tolerance of it.
     confirmed = any(abs(e["f0_fit_hz"] / f_ref - 1.0) <= tol for e in per.values()
                     ) if np.isfinite(f_ref) else False
-    return {"reference": "short-clip fit of the total glottal gap", "reference_hz": _num(f_ref),
+    return {"reference": reference, "reference_hz": _num(f_ref),
             "tolerance": tol, "confirmed": confirmed, "channels": per,
             "medial_left_right": medial}
 
