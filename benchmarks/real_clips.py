@@ -2,7 +2,8 @@
 BAGLS clips with their `.meta` (the project's `bagls_clips_dev`: 64 clips of 30 frames).
 
     python benchmarks/real_clips.py --clips /path/to/bagls_clips_dev \
-        [--tune clip99,clip432,...] [--budget 300] [--jsonl benchmarks/results/real_clips.jsonl]
+        [--tune all|clip99,clip432,...] [--budget 300] [--resume] \
+        [--jsonl benchmarks/results/real_clips.jsonl]
 
 Per clip, one JSON line: the clinic's diagnosis, the exit code and first lines of each
 command, the gap's f0 and each channel's (fit, status against the gap), the flags, what is
@@ -24,6 +25,7 @@ import argparse
 import json
 import re
 import time
+from collections import Counter
 from pathlib import Path
 
 from typer.testing import CliRunner
@@ -88,10 +90,36 @@ def run_clip(video: Path, work: Path, tune: bool, budget: int, length_cm: float)
     row["tune"] = {"rc": rc, "stdout": so.splitlines()[:8], "stderr": se.strip(), "s": dt,
                    "probabilities": probabilities(so)}
     if rc == 0:
+        row["tune"] |= answered_by(json.loads((out / "tune" / "report.json").read_text()))
         rc, so, se, dt = invoke("classify", "--tuned", out / "tune")
         row["classify"] = {"rc": rc, "stdout": so.splitlines()[:4], "stderr": se.strip(),
                            "s": dt, "probabilities": probabilities(so)}
     return row
+
+
+def answered_by(rep: dict) -> dict:
+    """What answered the clip's region: the posterior (its 95 % region, class probabilities,
+    predictive check and what it says the clip can tell) or, where it refused or its check
+    failed, the profile region (its box and pieces)."""
+    post = rep.get("posterior") or {}
+    out: dict = {"posterior_method": post.get("method"), "posterior_refused": post.get("refused"),
+                 "predictive_check": post.get("predictive_check")}
+    r95 = (post.get("regions") or {}).get("0.95")
+    if r95:
+        out["posterior_region_95"] = {"Q_lr": r95["Q_lr"], "Q_ap": r95["Q_ap"],
+                                      "pieces": len(r95["pieces"])}
+    if post.get("class_probabilities"):
+        out["posterior_class_probabilities"] = post["class_probabilities"]
+    for key in ("separates_classes", "class_information", "prior", "wall_s"):
+        if key in post:
+            out[f"posterior_{key}"] = post[key]
+    reg = rep.get("asymmetry_region")
+    if reg:
+        out["profile_region"] = {k: reg.get(k) for k in ("Q_lr", "Q_ap")} | {
+            "pieces": len(reg.get("pieces") or [])}
+    out["answered_by"] = ("profile region" if reg and (not r95 or not (
+        post.get("predictive_check") or {}).get("passed")) else "posterior" if r95 else None)
+    return out
 
 
 def summary(rows: list[dict]) -> dict:
@@ -123,6 +151,15 @@ def summary(rows: list[dict]) -> dict:
         "medial_pairs_compared": len(medial),
         "medial_pairs_flagged": [r["clip"] for r in medial
                                  if not r["medial_left_right"]["agrees"]],
+        "answered_by": dict(Counter(r["tune"].get("answered_by") for r in rows
+                                    if r.get("tune", {}).get("rc") == 0)),
+        "separates_classes": [r["clip"] for r in rows
+                              if r.get("tune", {}).get("posterior_separates_classes")],
+        "cannot_separate": sum(r.get("tune", {}).get("posterior_separates_classes") is False
+                               for r in rows),
+        "largest_class_healthy_clips": dict(Counter(
+            max(r["classify"]["probabilities"].items(), key=lambda kv: kv[1])[0]
+            for r in healthy_tuned)),
         "healthy_tuned": len(healthy_tuned), "healthy_false_alarms": alarms,
         "healthy_false_alarm_rate": (len(alarms) / len(healthy_tuned)
                                      if healthy_tuned else None),
@@ -134,28 +171,53 @@ def summary(rows: list[dict]) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--clips", type=Path, required=True)
-    ap.add_argument("--tune", default="", help="comma-separated clip stems to tune")
+    ap.add_argument("--tune", default="", help="comma-separated clip stems to tune, or all")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the clips of an interrupted run (the .partial file beside --jsonl)")
     ap.add_argument("--budget", type=int, default=300)
     ap.add_argument("--glottal-length-cm", type=float, default=1.5)
     ap.add_argument("--work", type=Path, default=Path("recordings/real_clips"))
     ap.add_argument("--jsonl", type=Path, default=Path("benchmarks/results/real_clips.jsonl"))
     args = ap.parse_args()
-    to_tune = {s for s in args.tune.split(",") if s}
-    rows = []
-    for video in sorted(args.clips.glob("clip*.mp4"), key=lambda p: int(p.stem[4:])):
-        row = run_clip(video, args.work, video.stem in to_tune, args.budget,
-                       args.glottal_length_cm)
-        rows.append(row)
-        print(json.dumps({k: row.get(k) for k in ("clip", "diagnosis", "f0_gap_hz")}
-                         | {c: row[c]["rc"] for c in ("extract", "analyze", "tune",
-                                                      "classify") if c in row}), flush=True)
+    videos = sorted(args.clips.glob("clip*.mp4"), key=lambda p: int(p.stem[4:]))
+    to_tune = ({v.stem for v in videos} if args.tune == "all"
+               else {s for s in args.tune.split(",") if s})
+    # Rows so far go to a .partial file as each clip ends, so that a stopped run resumes
+    # (--resume) instead of starting over; the JSONL itself is replaced at the end.
+    partial = args.jsonl.with_suffix(".partial")
     args.jsonl.parent.mkdir(parents=True, exist_ok=True)
-    with args.jsonl.open("w") as f:
+    rows = ([json.loads(ln) for ln in partial.read_text().splitlines()]
+            if args.resume and partial.exists() else [])
+    done = {r["clip"] for r in rows}
+    with partial.open("a" if args.resume else "w") as f:
+        for video in videos:
+            if video.stem in done:
+                continue
+            row = run_clip(video, args.work, video.stem in to_tune, args.budget,
+                           args.glottal_length_cm)
+            rows.append(row)
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            print(json.dumps({k: row.get(k) for k in ("clip", "diagnosis", "f0_gap_hz")}
+                             | {c: row[c]["rc"] for c in ("extract", "analyze", "tune",
+                                                          "classify") if c in row}), flush=True)
+    tmp = args.jsonl.with_suffix(".tmp")
+    with tmp.open("w") as f:
         for row in rows:
             f.write(json.dumps(row) + "\n")
         f.write(json.dumps(summary(rows) | {"tune_budget": args.budget,
                                             "glottal_length_cm": args.glottal_length_cm,
-                                            "tuned_clips": sorted(to_tune)}) + "\n")
+                                            "tuned_clips": sorted(to_tune),
+                                            "cpu": cpu_name()}) + "\n")
+    tmp.replace(args.jsonl)
+    partial.unlink()
+
+
+def cpu_name() -> str:
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return "unknown"
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@
     python benchmarks/segmentation_curve.py --data /path/to/bagls_dev \
         --checkpoints run/checkpoints --json benchmarks/results/segmentation_curve.json \
         [--baseline vfensemble/hsv/models/glottis_unet.onnx] [--wait-for 12000]
+    python benchmarks/segmentation_curve.py ... --json CURVE.json --plot curve.png
 
 Each checkpoint (`step_NNNNN.onnx`, complete once its `.json` with step and training seconds
 is there) is run by the shipped inference (`segment_glottis_network`, the shipped rules) on the
@@ -66,7 +67,12 @@ def main() -> None:
     ap.add_argument("--baseline", type=Path, default=None)
     ap.add_argument("--wait-for", type=int, default=0)
     ap.add_argument("--note", default="", help="the run's command line, kept in the JSON")
+    ap.add_argument("--plot", type=Path, default=None, help="draw the JSON's curve to this "
+                    "PNG and stop (no scoring)")
     args = ap.parse_args()
+    if args.plot is not None:
+        plot(json.loads(args.json.read_text()), args.plot)
+        return
     cv2.setNumThreads(2)
     recordings = [read_recording_folder(f) for f in recording_folders(args.data)
                   if int(f.name.rsplit("_", 1)[-1]) in HOLDOUT_IDS]
@@ -98,6 +104,35 @@ def main() -> None:
         if not args.wait_for or args.wait_for in done:
             return
         time.sleep(20)
+
+
+def plot(result: dict, path: Path) -> None:
+    """Held-out Dice and closed frames predicted empty against training minutes, with the
+    steps on a top axis (each run's curve in the JSON)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curve = result["curve"]
+    minutes = [r["minutes"] for r in curve]
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ax.plot(minutes, [r["held_out_dice"] for r in curve], "o-", label="held-out Dice (open frames)")
+    ax.plot(minutes, [r["worst_recording_dice"] for r in curve], "s--",
+            label="worst held-out recording")
+    ax.plot(minutes, [r["closed_predicted_empty"] for r in curve], "^:",
+            label="closed frames predicted empty")
+    ax.axhline(0.85, color="grey", lw=0.8)
+    ax.text(minutes[-1], 0.853, "goal 0.85", ha="right", va="bottom", fontsize=8, color="grey")
+    ax.set_xlabel("training minutes (1 thread, shared 2-core machine)")
+    ax.set_ylabel("score on the 10 held-out recordings")
+    ax.set_ylim(0.35, 1.0)
+    top = ax.secondary_xaxis("top")
+    top.set_xticks(minutes[::2], [str(r["step"]) for r in curve][::2])
+    top.set_xlabel("steps (batch 8)")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
 
 
 def cpu_name() -> str:
