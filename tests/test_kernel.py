@@ -291,8 +291,7 @@ def test_offline_cache_is_on_in_the_user_cache():
     assert cfg.offline_cache
     # one folder per LLVM target: kernels vectorized for one CPU are not reused on another
     target = current_target()
-    assert Path(cfg.offline_cache_file_path) == cache_dir() / "taichi" / (target.name
-                                                                           or "default")
+    assert Path(cfg.offline_cache_file_path) == cache_dir() / "taichi" / target.cache_name
 
 
 def test_cache_dir_falls_back_when_not_writable(tmp_path, monkeypatch):

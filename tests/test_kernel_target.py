@@ -83,7 +83,7 @@ PROBE = textwrap.dedent("""
     open(sys.argv[1], "wb").write(code)
     t = current()
     print(json.dumps({"name": t.name, "llvm": t.llvm_name, "level": t.level,
-                      "bits": t.vector_bits}))
+                      "bits": t.vector_bits, "contract": t.contract}))
 """)
 
 
@@ -98,6 +98,7 @@ def test_the_jit_code_uses_the_hosts_vector_registers(tmp_path):
     code = tmp_path / "jit.bin"
     env = {**os.environ, "VFENSEMBLE_CACHE": str(tmp_path / "cache")}  # compile afresh
     env.pop(tg.ENV, None)
+    env.pop(tg.CONTRACT_ENV, None)
     out = subprocess.run([sys.executable, str(script), str(code)], capture_output=True,
                          text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr
@@ -107,6 +108,34 @@ def test_the_jit_code_uses_the_hosts_vector_registers(tmp_path):
     reg = "zmm" if info["bits"] == 512 else "ymm"
     packed = [ln for ln in asm.splitlines()
               if any(f"\tv{op}pd " in ln for op in ("mul", "add", "sub")) and f"%{reg}" in ln]
+    fused = [ln for ln in asm.splitlines() if "\tvf" in ln and "pd " in ln and f"%{reg}" in ln
+             and any(op in ln for op in ("madd", "msub"))]
     assert info["bits"] >= 256, info
-    assert len(packed) >= 100, (f"{len(packed)} packed float64 instructions on {reg} in the "
-                                f"JIT code (target {info})")
+    assert len(packed) + len(fused) >= 100, (
+        f"{len(packed)} packed float64 instructions and {len(fused)} packed FMA on {reg} in "
+        f"the JIT code (target {info})")
+    # the host has FMA (every AVX2 CPU does): multiply-adds are fused (about 150 in the stage
+    # block; 0 with VFENSEMBLE_FP_CONTRACT=off, Taichi's own behaviour)
+    assert info["contract"], info
+    assert len(fused) >= 50, f"{len(fused)} packed FMA on {reg} in the JIT code"
+
+
+def test_the_contraction_patch_finds_exactly_taichis_flag_store():
+    store = b"\xc7\x40\x60\x0d\x00\x00\x00"  # movl $0xd, 0x60(%rax)
+    code = b"\x90" * 5 + store + b"\xc3"
+    assert tg._contract_site(code) == 5 + 3  # the immediate's byte
+    assert tg._contract_site(b"\x90" * 12) == -1  # another build: left alone
+    assert tg._contract_site(code + store) == -1  # ambiguous: left alone
+    assert tg._contract_site(code.replace(b"\x40", b"\x44")) == -1  # a SIB form: not ours
+    assert tg.FMF_CONTRACT == 0x2D  # reassoc | ninf | nsz | contract
+
+
+@pytest.mark.skipif(not X86_LINUX, reason="x86-64 Linux only")
+def test_a_bad_contraction_setting_is_one_line_and_exit_2(tmp_path):
+    env = {**os.environ, tg.CONTRACT_ENV: "sometimes", "VFENSEMBLE_CACHE": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-m", "vfensemble", "simulate", "--duration", "5",
+                          "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                         env=env, timeout=300)
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.strip().splitlines() == [
+        f"error: {tg.CONTRACT_ENV}='sometimes': use on or off"]

@@ -103,10 +103,10 @@ def init(arch: str = "cpu", threads: int | None = None, fast_math: bool = True) 
         import taichi as ti
 
         # before ti.init: Taichi's LLVM reads the host CPU's name when it starts
-        cpu = configure_target().name if arch == "cpu" else ""
+        cpu = configure_target().cache_name if arch == "cpu" else "default"
         # kernels compiled for one target are not reused under another (the offline cache
-        # holds the optimized, vectorized IR)
-        folder = cache_dir() / "taichi" / (cpu or "default")
+        # holds the optimized, vectorized IR, with or without `contract` on its arithmetic)
+        folder = cache_dir() / "taichi" / cpu
         drop_stale_cache_locks(folder)
         kwargs: dict[str, Any] = dict(default_fp=ti.f64, fast_math=fast_math,
                                       log_level=ti.WARN, offline_cache=True,

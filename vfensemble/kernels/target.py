@@ -43,6 +43,11 @@ from ..errors import SpecError
 
 ENV = "VFENSEMBLE_LLVM_CPU"
 SYMBOL = b"_ZN4llvm3sys14getHostCPUNameEv"  # llvm::sys::getHostCPUName()
+CONTRACT_ENV = "VFENSEMBLE_FP_CONTRACT"
+FMF_SYMBOL = b"_ZN6taichi4lang15TaskCodeGenLLVM18initialize_contextEv"
+# llvm::FastMathFlags bits: reassoc 1, nnan 2, ninf 4, nsz 8, arcp 16, contract 32, afn 64.
+# Taichi sets reassoc|ninf|nsz (13); with contract (45) a multiply feeding an add may fuse.
+FMF_CONTRACT = 13 | 32
 
 # x86-64 micro-architecture levels (the psABI's), as /proc/cpuinfo names the flags.
 V3_FLAGS = frozenset({"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe"})
@@ -73,6 +78,12 @@ class Target:
     llvm_name: str  # LLVM's own name of the host ("generic" if it does not know it)
     name: str  # the name in force
     level: str  # the host's x86-64 level: "v4", "v3", "v2/v1" or the machine ("aarch64")
+    contract: bool = False  # multiply-adds may fuse into FMA (VFENSEMBLE_FP_CONTRACT)
+
+    @property
+    def cache_name(self) -> str:
+        """The offline cache's folder for kernels compiled for this target."""
+        return (self.name or "default") + ("-fma" if self.contract else "")
 
     @property
     def vector_bits(self) -> int:
@@ -126,8 +137,9 @@ _SYM = np.dtype([("name", "<u4"), ("info", "u1"), ("other", "u1"), ("shndx", "<u
                  ("value", "<u8"), ("size", "<u8")])
 
 
-def _symbol_value(path: Path, symbol: bytes) -> int | None:
-    """The value (offset in the file's image) of `symbol` in the ELF file's .symtab, or None.
+def _symbol(path: Path, symbol: bytes) -> tuple[int, int] | None:
+    """The value (offset in the file's image) and size in bytes of `symbol` in the ELF file's
+    .symtab, or None.
 
     Taichi's library is about 90 MB with some 90,000 symbols: it is mapped, not read, and
     its table searched as one array (a few ms on every start instead of 0.1 s)."""
@@ -148,7 +160,8 @@ def _symbol_value(path: Path, symbol: bytes) -> int | None:
                 hit = np.flatnonzero(names == at + 1 - str_off)
                 if hit.size:
                     row = sh[4] + int(hit[0]) * sh[9]
-                    return int(struct.unpack_from("<Q", data, row + 8)[0])
+                    value, size = struct.unpack_from("<QQ", data, row + 8)
+                    return int(value), int(size)
                 at = data.find(b"\0" + symbol + b"\0", at + 1, str_off + str_size)
     return None
 
@@ -181,13 +194,8 @@ def _base_address(path: Path) -> int:
 _keep: list[object] = []  # the returned name's buffer must outlive every LLVM call
 
 
-def _override(address: int, name: str) -> None:
-    """Make the function at `address` return StringRef(name): movabs rax, ptr; mov edx,
-    len; ret (a StringRef comes back in rax:rdx)."""
-    buf = ctypes.create_string_buffer(name.encode())
-    _keep.append(buf)
-    code = (b"\x48\xb8" + struct.pack("<Q", ctypes.addressof(buf))
-            + b"\xba" + struct.pack("<I", len(name)) + b"\xc3")
+def _write_code(address: int, code: bytes) -> None:
+    """Write `code` over the loaded library's machine code at `address`."""
     libc = ctypes.CDLL(None, use_errno=True)
     libc.mprotect.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
     page = address & ~(os.sysconf("SC_PAGE_SIZE") - 1)
@@ -196,6 +204,41 @@ def _override(address: int, name: str) -> None:
         raise OSError(ctypes.get_errno(), "mprotect refused writable code")
     ctypes.memmove(address, code, len(code))
     libc.mprotect(page, span, 5)  # PROT_READ | PROT_EXEC
+
+
+def _override(address: int, name: str) -> None:
+    """Make the function at `address` return StringRef(name): movabs rax, ptr; mov edx,
+    len; ret (a StringRef comes back in rax:rdx)."""
+    buf = ctypes.create_string_buffer(name.encode())
+    _keep.append(buf)
+    _write_code(address, b"\x48\xb8" + struct.pack("<Q", ctypes.addressof(buf))
+                + b"\xba" + struct.pack("<I", len(name)) + b"\xc3")
+
+
+def _contract_site(code: bytes) -> int:
+    """The offset in `code` (the machine code of TaskCodeGenLLVM::initialize_context) of
+    the fast-math flags' immediate, or -1 unless there is exactly one such store.
+
+    The function ends `if (config.fast_math) builder->FMF = reassoc|ninf|nsz;`, compiled
+    to `movl $0xd, 0x60(%reg)` (C7, ModRM mod=01 reg=0 and no SIB, disp8 0x60 = the
+    IRBuilder's FastMathFlags, imm32 13)."""
+    sites = [i + 3 for i in range(len(code) - 6)
+             if code[i] == 0xC7 and code[i + 1] & 0xF8 == 0x40 and code[i + 1] != 0x44
+             and code[i + 2:i + 7] == b"\x60\x0d\x00\x00\x00"]
+    return sites[0] if len(sites) == 1 else -1
+
+
+def _enable_contraction(path: Path, base: int) -> None:
+    """Add `contract` to the fast-math flags Taichi's code generator puts on every
+    floating-point instruction, so that LLVM fuses a multiply and an add into one FMA."""
+    found = _symbol(path, FMF_SYMBOL)
+    if found is None:
+        raise OSError(f"{FMF_SYMBOL.decode()} not in the symbol table of {path}")
+    value, size = found
+    at = _contract_site(ctypes.string_at(base + value, size))
+    if at < 0:
+        raise OSError("Taichi's fast-math flags are not where Taichi 1.7.4 keeps them")
+    _write_code(base + value + at, bytes([FMF_CONTRACT]))
 
 
 def check_request(name: str, level: str) -> None:
@@ -214,14 +257,21 @@ def check_request(name: str, level: str) -> None:
 _state: dict[str, Target] = {}
 
 
-def configure(request: str | None = None) -> Target:
-    """Decide, and apply before `ti.init`, the CPU that Taichi's LLVM compiles for.
+def configure(request: str | None = None, contract: str | None = None) -> Target:
+    """Decide, and apply before `ti.init`, the CPU that Taichi's LLVM compiles for and
+    whether it fuses multiply-adds.
 
     Idempotent: the first call decides for the process. `request` defaults to
-    $VFENSEMBLE_LLVM_CPU, else "auto". Raises SpecError (a ValueError) for a name this
-    module does not know or whose vector instructions the host lacks."""
+    $VFENSEMBLE_LLVM_CPU, else "auto"; `contract` to $VFENSEMBLE_FP_CONTRACT, else "on"
+    ("off": every multiply and add rounded separately, as Taichi does by itself). Raises
+    SpecError (a ValueError) for a name this module does not know, whose vector
+    instructions the host lacks, or a contraction setting other than on/off."""
     if "target" not in _state:
-        _state["target"] = _decide((request or os.environ.get(ENV) or "auto").strip())
+        fuse = (contract or os.environ.get(CONTRACT_ENV) or "on").strip().lower()
+        if fuse not in ("on", "off"):
+            raise SpecError(f"{CONTRACT_ENV}={fuse!r}: use on or off")
+        _state["target"] = _decide((request or os.environ.get(ENV) or "auto").strip(),
+                                   fuse == "on")
     return _state["target"]
 
 
@@ -230,7 +280,7 @@ def _warn(reason: str) -> None:
           f"run without the host's vector width", file=sys.stderr)
 
 
-def _decide(request: str) -> Target:
+def _decide(request: str, contract: bool) -> Target:
     machine = platform.machine().lower()
     if machine not in ("x86_64", "amd64") or not sys.platform.startswith("linux"):
         return Target("", "", machine)  # nothing to override there
@@ -238,25 +288,37 @@ def _decide(request: str) -> Target:
     level = host_level(flags)
     try:
         path = _library()
-        value = _symbol_value(path, SYMBOL)
-        if value is None:
+        found = _symbol(path, SYMBOL)
+        if found is None:
             raise OSError(f"{SYMBOL.decode()} not in the symbol table of {path}")
-        address = _base_address(path) + value
+        base = _base_address(path)
+        address = base + found[0]
         ref = ctypes.CFUNCTYPE(_StringRef)(address)()
         llvm_name = ctypes.string_at(ref.data, ref.size).decode()
     except (OSError, ValueError) as exc:
         _warn(f"its name of this CPU is not readable: {exc}")
         return Target("", "", level)
+    fused = contract and "fma" in flags and _try_contraction(path, base)
     name = choose(llvm_name, flags, request)
     if name is None or name == llvm_name:
-        return Target(llvm_name, llvm_name, level)
+        return Target(llvm_name, llvm_name, level, fused)
     check_request(name, level)
     try:
         _override(address, name)
     except OSError as exc:
         _warn(str(exc))
-        return Target(llvm_name, llvm_name, level)
-    return Target(llvm_name, name, level)
+        return Target(llvm_name, llvm_name, level, fused)
+    return Target(llvm_name, name, level, fused)
+
+
+def _try_contraction(path: Path, base: int) -> bool:
+    try:
+        _enable_contraction(path, base)
+    except OSError as exc:
+        print(f"warning: Taichi's kernels run without fused multiply-add ({exc})",
+              file=sys.stderr)
+        return False
+    return True
 
 
 def current() -> Target | None:

@@ -155,7 +155,7 @@ def format_bench(res: dict[str, Any]) -> str:
     lines = [f"{res['model']}: {res['duration_ms']:g} ms at dt {res['dt_ms']:g} ms "
              f"({int(round(res['duration_ms'] / res['dt_ms']))} RK4 steps per member) on "
              f"{mach['cpu']}, LLVM target {mach['llvm_target'] or '?'} "
-             f"({mach['vector_bits']}-bit vectors)",
+             f"({mach['vector_bits']}-bit vectors{', FMA' if mach.get('fma') else ''})",
              f"{'members':>9} {'seconds':>9} {'members/s':>11} {'M steps/s':>10} "
              f"{'sim s/s':>9} {'peak MB':>8}"]
     for r in res["runs"]:

@@ -118,7 +118,8 @@ def machine() -> dict[str, Any]:
     t = current()
     return {"cpu": cpu_name(), "cpus": os.cpu_count(),
             "llvm_host_name": t.llvm_name if t else "", "llvm_target": t.name if t else "",
-            "x86_64_level": t.level if t else "", "vector_bits": t.vector_bits if t else 0}
+            "x86_64_level": t.level if t else "", "vector_bits": t.vector_bits if t else 0,
+            "fma": bool(t and t.contract)}
 
 
 def build_library(folder: Path, impl: str = "c") -> Path | None:
@@ -297,7 +298,8 @@ def format_compare(res: dict[str, Any]) -> str:
              f"{res['load_average']['end']:.1f} at the end",
              f"cpu {mach.get('cpu', '?')}: kernels compiled for LLVM target "
              f"{mach.get('llvm_target') or '?'} (LLVM's own name of this CPU: "
-             f"{mach.get('llvm_host_name') or '?'}), {mach.get('vector_bits', 0)}-bit vectors"]
+             f"{mach.get('llvm_host_name') or '?'}), {mach.get('vector_bits', 0)}-bit vectors"
+             f"{', fused multiply-add' if mach.get('fma') else ', no FMA'}"]
     if not res["gcc"]:
         lines.append("gcc not found: the C yardstick was not built; the kernel alone")
     else:
