@@ -178,7 +178,13 @@ def main() -> None:
     ap.add_argument("--glottal-length-cm", type=float, default=1.5)
     ap.add_argument("--work", type=Path, default=Path("recordings/real_clips"))
     ap.add_argument("--jsonl", type=Path, default=Path("benchmarks/results/real_clips.jsonl"))
+    ap.add_argument("--table", action="store_true",
+                    help="print the markdown table of the --jsonl file and stop")
     args = ap.parse_args()
+    if args.table:
+        print(table([json.loads(ln) for ln in args.jsonl.read_text().splitlines()
+                     if "summary" not in json.loads(ln)]))
+        return
     videos = sorted(args.clips.glob("clip*.mp4"), key=lambda p: int(p.stem[4:]))
     to_tune = ({v.stem for v in videos} if args.tune == "all"
                else {s for s in args.tune.split(",") if s})
@@ -211,6 +217,51 @@ def main() -> None:
                                             "cpu": cpu_name()}) + "\n")
     tmp.replace(args.jsonl)
     partial.unlink()
+
+
+def table(rows: list[dict]) -> str:
+    """The markdown table of docs/real_clips.md: one row per clip (healthy first)."""
+    def f0(r):
+        if "f0_gap_hz" not in r:
+            return "-"
+        flagged = [k for k, ch in r["channels"].items()
+                   if ch.get("status") in ("half", "double", "disagrees")]
+        gap = "unavailable" if r["f0_gap_hz"] is None else f"{r['f0_gap_hz']:.0f} Hz"
+        return f"{gap} ({len(flagged)})"
+
+    def answer(r):
+        t = r.get("tune")
+        if t is None:
+            return "not tuned"
+        if t["rc"] != 0:
+            return f"tune refused: {t['stderr'].split(': ', 2)[-1][:90]}"
+        if t.get("answered_by") == "posterior":
+            g = t["posterior_region_95"]
+            sep = "" if t.get("posterior_separates_classes") else "; cannot separate the classes"
+            return (f"posterior 95 %: Q_lr [{g['Q_lr'][0]:.2f}, {g['Q_lr'][1]:.2f}], Q_ap "
+                    f"[{g['Q_ap'][0]:.2f}, {g['Q_ap'][1]:.2f}]{sep}")
+        g = t.get("profile_region") or {}
+        why = "posterior refused" if t.get("posterior_refused") else "check failed"
+        return (f"profile ({why}): Q_lr [{g['Q_lr'][0]:.2f}, {g['Q_lr'][1]:.2f}], Q_ap "
+                f"[{g['Q_ap'][0]:.2f}, {g['Q_ap'][1]:.2f}]" if g.get("Q_lr") else why)
+
+    def probs(r):
+        p = r.get("classify", {}).get("probabilities")
+        if not p:
+            return "-"
+        return ", ".join(f"{k} {v:.2f}" for k, v in sorted(p.items(), key=lambda kv: -kv[1]))
+
+    out = ["| clip | diagnosis | f0 of the gap (flagged edges) | what answered | class "
+           "probabilities (classify --tuned) | rc (extract, analyze, tune, classify) | tune |",
+           "|---|---|---|---|---|---|---|"]
+    for r in sorted(rows, key=lambda r: (r["diagnosis"].strip().lower() != HEALTHY,
+                                         int(r["clip"][4:]))):
+        rcs = ", ".join(str(r[c]["rc"]) if c in r else "-"
+                        for c in ("extract", "analyze", "tune", "classify"))
+        secs = f"{r['tune']['s']:.0f} s" if "tune" in r else "-"
+        out.append(f"| {r['clip']} | {r['diagnosis'].strip() or '(empty)'} | {f0(r)} | "
+                   f"{answer(r)} | {probs(r)} | {rcs} | {secs} |")
+    return "\n".join(out)
 
 
 def cpu_name() -> str:

@@ -5,6 +5,8 @@
         --checkpoints run/checkpoints --json benchmarks/results/segmentation_curve.json \
         [--baseline vfensemble/hsv/models/glottis_unet.onnx] [--wait-for 12000]
     python benchmarks/segmentation_curve.py ... --json CURVE.json --plot curve.png
+    python benchmarks/segmentation_curve.py --data ... --checkpoints ... --json CURVE.json \
+        --baseline shipped.onnx --speed candidate.onnx
 
 Each checkpoint (`step_NNNNN.onnx`, complete once its `.json` with step and training seconds
 is there) is run by the shipped inference (`segment_glottis_network`, the shipped rules) on the
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -52,6 +55,28 @@ def score_held_out(model: Path, recordings: list) -> dict:
             "frames_per_s": round(frames / seconds, 1), "per_recording": per_rec}
 
 
+def speed(models: dict[str, Path], recordings: list, repeats: int = 3) -> dict:
+    """Frames/s of each network file on the held-out frames, timed interleaved (file A, file
+    B, A, B, ...: a shared machine's load falls on both alike), median over `repeats`, and
+    each file's ratio to the first one's."""
+    frames = sum(len(r.frames) for r in recordings)
+    times: dict[str, list[float]] = {k: [] for k in models}
+    for path in models.values():
+        segment_glottis_network(recordings[0].frames[:2], path)  # load outside the timing
+    for _ in range(repeats):
+        for name, path in models.items():
+            t0 = time.perf_counter()
+            for rec in recordings:
+                segment_glottis_network(rec.frames, path)
+            times[name].append(time.perf_counter() - t0)
+    fps = {k: frames / float(np.median(v)) for k, v in times.items()}
+    first = next(iter(fps.values()))
+    return {"frames": frames, "repeats": repeats, "opencv_threads": 2,
+            "load_average": [round(v, 2) for v in os.getloadavg()],
+            "frames_per_s": {k: round(v, 1) for k, v in fps.items()},
+            "ratio_to_first": {k: round(v / first, 3) for k, v in fps.items()}}
+
+
 def write(path: Path, result: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
@@ -67,6 +92,9 @@ def main() -> None:
     ap.add_argument("--baseline", type=Path, default=None)
     ap.add_argument("--wait-for", type=int, default=0)
     ap.add_argument("--note", default="", help="the run's command line, kept in the JSON")
+    ap.add_argument("--speed", type=Path, default=None,
+                    help="time this network file against --baseline (interleaved) on the "
+                         "held-out frames, store it under `speed` in the JSON and stop")
     ap.add_argument("--plot", type=Path, default=None, help="draw the JSON's curve to this "
                     "PNG and stop (no scoring)")
     args = ap.parse_args()
@@ -80,6 +108,13 @@ def main() -> None:
               "cpu": cpu_name(), "curve": []}
     if args.json.exists():
         result = json.loads(args.json.read_text())
+    if args.speed is not None:
+        result["speed"] = speed({"baseline": args.baseline, "candidate": args.speed},
+                                recordings) | {"baseline": str(args.baseline),
+                                               "candidate": str(args.speed)}
+        write(args.json, result)
+        print(json.dumps(result["speed"]), flush=True)
+        return
     done = {row["step"] for row in result["curve"]}
     if args.baseline is not None and 0 not in done:
         result["curve"].append({"step": 0, "minutes": 0.0, "model": str(args.baseline)}
