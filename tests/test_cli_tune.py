@@ -375,14 +375,15 @@ def test_an_unsupported_frame_rate_falls_back_to_the_profile_region(tmp_path):
     from vfensemble.waveform import read_waveform, write_waveform
 
     wf = read_waveform(POST_CAL)
-    wf.fs_hz = 4000.0
-    wf.time_ms = wf.time_ms / 2.0
+    wf.fs_hz = 10000.0  # neither estimator's (2000 Hz; 3000-8000 Hz for 30-frame clips)
+    wf.time_ms = wf.time_ms / 5.0
     write_waveform(wf, tmp_path, "fast", parquet=False)
     res = invoke(tmp_path / "fast.csv", "--subject", "H1", "--method", "thesis",
                  "--region-grid", 2, "--region-iterations", 1, "--noise-px", 1,
                  "--out", tmp_path / "o")
     assert res.exit_code == 0, res.output
-    assert ("posterior: refused (" in res.stdout and "supports 2000 Hz only" in res.stdout
+    assert ("posterior: refused (" in res.stdout and "frame rate 10000 Hz" in res.stdout
+            and "3000-8000 Hz with 30 frames or more (clip30)" in res.stdout
             and "the profile region answers" in res.stdout)
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
     assert rep["posterior"]["predictive_check"]["passed"] is False

@@ -197,9 +197,9 @@ def test_posterior_refuses_what_it_was_not_trained_for(twin):
     from vfensemble.posterior import posterior
 
     with pytest.raises(WaveformError, match="frame rate 4000 Hz; the posterior estimator "
-                                            "supports 2000 Hz only"):
-        posterior((twin.data, 4000.0))
-    with pytest.raises(WaveformError, match="300 frames .* supports 512 frames"):
+                                            "population supports 2000 Hz only"):
+        posterior((twin.data, 4000.0), estimator="population")
+    with pytest.raises(WaveformError, match="300 frames .* support 2000 Hz with 512 frames"):
         posterior((twin.data[:300], 2000.0))
     with pytest.raises(WaveformError, match="outside the .* of the training population"):
         posterior((twin.data * 100.0, 2000.0))
@@ -250,10 +250,11 @@ def test_answer_block_passes_on_a_twin_and_refuses_another_rate(twin, tmp_path):
     t = pq.read_table(write_samples(tmp_path / "region.parquet", post))
     assert t.column_names == ["Q_lr", "Q_ap", "log_density", "label"]
     assert t.num_rows == post.samples.shape[0]
-    fast = Waveform(twin.time_ms, twin.data, twin.channels, 4000.0, "cm")
+    fast = Waveform(twin.time_ms, twin.data, twin.channels, 10000.0, "cm")
     none, refused = posterior_answer(fast)
     assert none is None and refused["predictive_check"]["passed"] is False
-    assert "supports 2000 Hz only" in refused["refused"]
+    assert "support 2000 Hz with 512 frames (256 ms) or more (population)" in refused[
+        "refused"]
     assert "refused" in posterior_lines(refused)[0]
 
 

@@ -34,21 +34,32 @@ HIDDEN = 192
 LAYERS = 3
 
 
-def load(sweep: Path):
+def load(sweep: Path, setting: str | None = None):
+    """(source, member table, features (R, F) with mirror images, Q (R, 2), ids (R,),
+    feature names): of a population sweep, or with `setting` of the generator's folder
+    (`tools/simulate_settings.py`)."""
     from vfensemble.posterior.observe import FEATURES, mirror_features
-    from vfensemble.sweep.run import read_members, read_spec
 
-    spec = read_spec(sweep)
-    df = read_members(sweep)
-    ok = df["sustained"].to_numpy() & np.isfinite(df[list(FEATURES)].to_numpy()).any(axis=1)
-    sub = df[ok]
-    x = sub[list(FEATURES)].to_numpy(dtype=np.float64)
+    if setting is None:
+        from vfensemble.sweep.run import read_members, read_spec
+
+        spec = read_spec(sweep)
+        df = read_members(sweep)
+        names = list(FEATURES)
+        sub = df[df["sustained"].to_numpy()]
+    else:
+        from vfensemble.posterior.settings import read_generated
+
+        spec, df, sub = read_generated(sweep, setting)
+        names = list(spec["setting"]["feature_names"])
+    sub = sub[np.isfinite(sub[names].to_numpy()).any(axis=1)]
+    x = sub[names].to_numpy(dtype=np.float64)
     q = sub[["Q_lr", "Q_ap"]].to_numpy(dtype=np.float64)
     ids = sub["member"].to_numpy()
-    x = np.concatenate([x, mirror_features(x)])
+    x = np.concatenate([x, mirror_features(x, names)])
     q = np.concatenate([q, q])
     ids = np.concatenate([ids, ids])
-    return spec, df, x, q, ids
+    return spec, df, x, q, ids, names
 
 
 def main() -> None:
@@ -64,11 +75,25 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pool", type=Path, nargs="*", default=[],
                     help="folders of networks trained alike with other seeds, to pool")
+    ap.add_argument("--setting", default=None,
+                    help="a camera setting (vfensemble.posterior.settings): SWEEP is then "
+                         "a tools/simulate_settings.py folder")
+    ap.add_argument("--hidden", type=int, default=HIDDEN)
+    ap.add_argument("--layers", type=int, default=LAYERS)
+    ap.add_argument("--components", type=int, default=COMPONENTS)
+    ap.add_argument("--max-members", type=int, default=None,
+                    help="train on the members with id below this only (a smaller set)")
+    ap.add_argument("--no-bank", action="store_true",
+                    help="skip the predictive check's bank (estimators not shipped)")
     args = ap.parse_args()
     torch.manual_seed(args.seed)
     torch.set_num_threads(2)
     t0 = time.perf_counter()
-    spec, df, x, q, ids = load(args.sweep)
+    spec, df, x, q, ids, names = load(args.sweep, args.setting)
+    if args.max_members is not None:
+        keep = ids < args.max_members
+        x, q, ids = x[keep], q[keep], ids[keep]
+        df = df[df["member"].to_numpy() < args.max_members]
     t = np.log(q - 1.0 + EPS)
     val = (ids % 20) == 0
     mean = np.nanmean(x[~val], axis=0)
@@ -78,12 +103,12 @@ def main() -> None:
     yt = torch.tensor(t[~val], dtype=torch.float32)
     xv = torch.tensor(z[val], dtype=torch.float32)
     yv = torch.tensor(t[val], dtype=torch.float32)
-    k = COMPONENTS
+    k = args.components
     layers: list[torch.nn.Module] = []
     width = z.shape[1]
-    for _ in range(LAYERS):
-        layers += [torch.nn.Linear(width, HIDDEN), torch.nn.SiLU()]
-        width = HIDDEN
+    for _ in range(args.layers):
+        layers += [torch.nn.Linear(width, args.hidden), torch.nn.SiLU()]
+        width = args.hidden
     layers.append(torch.nn.Linear(width, 6 * k))
     net = torch.nn.Sequential(*layers)
 
@@ -131,32 +156,26 @@ def main() -> None:
         weights[f"b{i}"] = m.bias.detach().numpy().astype(np.float32)
     weights["Wout"] = lin[-1].weight.detach().numpy().astype(np.float32)
     weights["bout"] = lin[-1].bias.detach().numpy().astype(np.float32)
-    from vfensemble.posterior.observe import FEATURES
-
-    prior = spec.load_prior()
-    cam = prior.camera
-    g1 = x[:, list(FEATURES).index("log_g1")]
-    f0 = x[:, list(FEATURES).index("log_f0")]
+    meta = {"name": args.name, "eps": EPS, "components": k, "hidden": args.hidden,
+            "hidden_layers": args.layers, "features": names,
+            **source_meta(spec, args.setting)}
     sustained = df["sustained"].to_numpy()
     labels = df.loc[sustained, "label"].astype(str).value_counts(normalize=True).to_dict()
-    meta = {
-        "name": args.name, "prior": prior.name, "prior_file": f"priors/{prior.name}.toml",
-        "eps": EPS, "components": k, "hidden": HIDDEN, "hidden_layers": LAYERS,
-        "features": list(FEATURES),
-        "frame_rate_hz": cam.frame_rate_hz, "frames": cam.frames, "units": "cm",
-        "noise_px": cam.noise_px, "glottal_px": list(cam.glottal_px),
-        "sweep_fingerprint": spec.fingerprint, "sweep_members": int(len(df)),
+    meta.update({
+        "sweep_members": int(len(df)),
         "sustained_fraction": float(sustained.mean()),
         "class_base_rates": {c: float(labels.get(c, 0.0))
                              for c in ("healthy", "nodule", "polyp", "paralysis")},
         "training_rows": int((~val).sum()), "validation_rows": int(val.sum()),
         "mirrored": True, "epochs": args.epochs, "batch": args.batch, "lr": args.lr,
         "seed": args.seed, "validation_nll": history, "best_validation_nll": best,
-        "train_s": train_s, "torch": torch.__version__,
-        # What a waveform may hold: the 0.1-99.9 % range of the training set.
-        "log_g1_range": [float(np.percentile(g1, 0.1)), float(np.percentile(g1, 99.9))],
-        "log_f0_range": [float(np.percentile(f0, 0.1)), float(np.percentile(f0, 99.9))],
-    }
+        "train_s": train_s, "torch": torch.__version__})
+    # What a waveform may hold: the 0.1-99.9 % range of the training set.
+    for key in ("log_g1", "log_f0"):
+        if key in names:
+            v = x[:, names.index(key)]
+            meta[f"{key}_range"] = [float(np.nanpercentile(v, 0.1)),
+                                    float(np.nanpercentile(v, 99.9))]
     args.out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(args.out / f"{args.name}.npz", **weights)
     (args.out / f"{args.name}.json").write_text(json.dumps(meta, indent=1) + "\n")
@@ -164,8 +183,34 @@ def main() -> None:
           f"NLL {best:.4f}; wrote {args.out / args.name}.npz")
     if args.pool:
         pool(args.out, args.name, args.pool)
-    write_temperature(args.sweep, args.out, args.name)
-    write_bank(args.sweep, args.out, args.name)
+    first = np.unique(ids, return_index=True)[1]  # one image of every member
+    keep = np.zeros(len(ids), dtype=bool)
+    keep[first] = True
+    pick = keep & val & np.isfinite(x).all(axis=1)
+    write_temperature(x[pick], q[pick], args.out, args.name)
+    write_separation(x[pick], q[pick], args.out, args.name)
+    if not args.no_bank:
+        write_bank(args.sweep, args.out, args.name, args.setting)
+
+
+def source_meta(spec, setting: str | None) -> dict:
+    """What the estimator was trained on and supports: prior, camera, training source."""
+    if setting is None:
+        prior = spec.load_prior()
+        cam = prior.camera
+        return {"prior": prior.name, "prior_file": f"priors/{prior.name}.toml",
+                "frame_rate_hz": cam.frame_rate_hz, "frames": cam.frames, "units": "cm",
+                "noise_px": cam.noise_px, "glottal_px": list(cam.glottal_px),
+                "sweep_fingerprint": spec.fingerprint}
+    s = spec["setting"]
+    lo, hi = s["frame_rate_hz"]
+    return {"prior": spec["prior"], "prior_file": f"priors/{spec['prior']}.toml",
+            "setting": {k: v for k, v in s.items() if k != "feature_names"},
+            "frame_rate_hz": lo if lo == hi else [lo, hi], "frames": s["frames"],
+            "units": "cm", "noise_px": s["noise_px"], "glottal_px": s["glottal_px"],
+            "generator": {k: spec[k] for k in ("seed", "prior_sha256", "shard_members",
+                                               "members", "fine_hz", "dt_ms",
+                                               "sustain_ms", "folder", "shards")}}
 
 
 def pool(out: Path, name: str, folders: list[Path]) -> None:
@@ -193,19 +238,13 @@ TEMPERATURES = (1.0, 1.05, 1.1, 1.15, 1.2, 1.3)
 LEVELS = (0.5, 0.8, 0.95)
 
 
-def write_temperature(sweep: Path, out: Path, name: str) -> None:
+def write_temperature(f: np.ndarray, q: np.ndarray, out: Path, name: str) -> None:
     """The temperature T (every mixture component's spread × T) that minimizes the largest
-    |coverage − level| at 50/80/95 % on the validation members (ids ≡ 0 mod 20, never
-    trained on, one image each), written into the .json with the coverage at every T."""
+    |coverage − level| at 50/80/95 % on the validation members `f` (N, F), `q` (N, 2)
+    (ids ≡ 0 mod 20, never trained on, one image each), written into the .json with the
+    coverage at every T."""
     from vfensemble.posterior.estimator import Mixture, credibility, load_estimator
-    from vfensemble.posterior.observe import FEATURES
-    from vfensemble.sweep.run import read_members
 
-    df = read_members(sweep)
-    ok = df["sustained"].to_numpy() & np.isfinite(df[list(FEATURES)].to_numpy()).all(axis=1)
-    sub = df[ok & (df["member"].to_numpy() % 20 == 0)]
-    f = sub[list(FEATURES)].to_numpy(dtype=np.float64)
-    q = sub[["Q_lr", "Q_ap"]].to_numpy(dtype=np.float64)
     path = out / f"{name}.json"
     meta = json.loads(path.read_text())
     meta["temperature"] = 1.0
@@ -233,13 +272,64 @@ def write_temperature(sweep: Path, out: Path, name: str) -> None:
     print(f"temperature {best:g}: coverage {table[f'{best:g}']}")
 
 
-def write_bank(sweep: Path, out: Path, name: str) -> None:
+SEPARATION_THRESHOLDS = (0.0, 0.025, 0.05, 0.075, 0.1, 0.125, 0.15, 0.2, 0.25, 0.3)
+SEPARATION_MARGIN = 0.05
+
+
+def write_separation(f: np.ndarray, q: np.ndarray, out: Path, name: str) -> None:
+    """The class information (`posterior.api.class_information`) below which a waveform
+    "cannot separate the classes", chosen on the validation members `f`, `q` (never
+    trained on; their class is the plane classifier's at the true Q): the largest
+    threshold below which the top class is right at most `SEPARATION_MARGIN` more often
+    than always answering the prior's most common class (0 when none is), written into
+    the .json with the accuracy below every threshold."""
+    from vfensemble.plane.classify import CANONICAL_CLASSES, default_classifier
+    from vfensemble.posterior.estimator import load_estimator
+
+    path = out / f"{name}.json"
+    meta = json.loads(path.read_text())
+    est = load_estimator(str(out / f"{name}.npz"))
+    clf = default_classifier()
+    base = np.array([meta["class_base_rates"][c] for c in CANONICAL_CLASSES])
+    truth = np.array([CANONICAL_CLASSES.index(c) for c in
+                      clf.predict(q[:, 0], q[:, 1]).labels.astype(str)])
+    rng = np.random.default_rng(2)
+    probs = []
+    for s in range(0, len(f), 500):
+        d = est.mixture(f[s:s + 500]).sample(2000, rng)
+        lab = clf.predict(d[..., 0].ravel(), d[..., 1].ravel()).labels.astype(str).reshape(
+            d.shape[:2])
+        probs.append(np.stack([(lab == c).mean(axis=1) for c in CANONICAL_CLASSES], 1))
+    p = np.concatenate(probs)
+
+    def ent(a: np.ndarray) -> np.ndarray:
+        return -(np.where(a > 0, a * np.log(np.where(a > 0, a, 1.0)), 0.0)).sum(axis=-1)
+
+    info = 1.0 - ent(p) / ent(base)
+    right = p.argmax(axis=1) == truth
+    table = {f"{t:g}": [float((info < t).mean()),
+                        float(right[info < t].mean()) if (info < t).any() else None]
+             for t in SEPARATION_THRESHOLDS}
+    ok = [t for t in SEPARATION_THRESHOLDS if table[f"{t:g}"][1] is not None
+          and table[f"{t:g}"][1] <= base.max() + SEPARATION_MARGIN]
+    meta.update({"separation_min": max(ok) if ok else 0.0,
+                 "separation_rule": (f"the largest class information 1 - H(p)/H(base "
+                                     f"rates) below which the top class is right at most "
+                                     f"{SEPARATION_MARGIN:g} more often than the prior's "
+                                     f"most common class, on the validation members"),
+                 "separation_table_fraction_accuracy_below": table,
+                 "separation_members": int(len(f))})
+    path.write_text(json.dumps(meta, indent=1) + "\n")
+    print(f"separation_min {meta['separation_min']:g}: {table}")
+
+
+def write_bank(sweep: Path, out: Path, name: str, setting: str | None = None) -> None:
     """The predictive check's bank (`posterior.check`): member ids and projected features
     of 30000 training patients."""
     from vfensemble.posterior.check import build_bank
     from vfensemble.posterior.estimator import load_estimator
 
-    arrays, meta = build_bank(sweep, load_estimator(str(out / f"{name}.npz")))
+    arrays, meta = build_bank(sweep, load_estimator(str(out / f"{name}.npz")), setting)
     np.savez_compressed(out / f"{name}_bank.npz", **arrays)
     (out / f"{name}_bank.json").write_text(json.dumps(meta, indent=1) + "\n")
 

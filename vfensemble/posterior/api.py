@@ -11,6 +11,7 @@ class probabilities are the posterior mass of each class region of the plane cla
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -52,6 +53,19 @@ class Posterior:
     mixture: Mixture
     estimator: Estimator
     notes: list[str] = field(default_factory=list)
+    class_information: float = float("nan")
+
+    @property
+    def separation_min(self) -> float:
+        """The estimator's class information below which a waveform cannot separate the
+        classes: chosen on its validation members (`meta["separation_rule"]`,
+        tools/train_posterior.py), 0 where none was chosen."""
+        return float(self.estimator.meta.get("separation_min", 0.0))
+
+    @property
+    def separates(self) -> bool:
+        """Whether the waveform tells the classes apart (`separation_min`)."""
+        return bool(self.class_information >= self.separation_min)
 
     def credibility(self, q_lr: float, q_ap: float) -> float:
         """The smallest HDR level that holds (q_lr, q_ap) (0: the mode, 1: outside all)."""
@@ -70,7 +84,55 @@ class Posterior:
                 "prior": f"{m['prior']} (vfensemble/data/{m['prior_file']})",
                 "regions": {f"{lv:g}": r.to_dict() for lv, r in self.regions.items()},
                 "class_probabilities": dict(self.class_probabilities),
+                "class_information": self.class_information,
+                "separates_classes": self.separates,
+                "separation_min": self.separation_min,
+                "estimator": m["name"],
                 "samples": int(self.samples.shape[0]), "notes": list(self.notes)}
+
+
+#: The shipped estimators, in the order `select_estimator` tries them.
+SHIPPED = ("population", "clip30")
+
+
+def _rate_range(meta: dict[str, Any]) -> tuple[float, float]:
+    v = meta["frame_rate_hz"]
+    return (float(v[0]), float(v[1])) if isinstance(v, list) else (float(v), float(v))
+
+
+def supports(meta: dict[str, Any]) -> str:
+    """What an estimator supports, in words: "2000 Hz with 512 frames (256 ms) or more"."""
+    lo, hi = _rate_range(meta)
+    n = int(meta["frames"])
+    rate = f"{lo:g} Hz" if lo == hi else f"{lo:g}-{hi:g} Hz"
+    ms = f" ({n / lo * 1e3:g} ms)" if lo == hi else ""
+    return f"{rate} with {n} frames{ms} or more"
+
+
+def _rate_ok(meta: dict[str, Any], fs_hz: float) -> bool:
+    lo, hi = _rate_range(meta)
+    return lo * (1 - 1e-6) <= float(fs_hz) <= hi * (1 + 1e-6)
+
+
+@lru_cache(maxsize=len(SHIPPED))
+def _shipped(name: str) -> Estimator:
+    return load_estimator(name)
+
+
+def select_estimator(fs_hz: float, frames: int, where: str = "waveform") -> Estimator:
+    """The first shipped estimator (`SHIPPED`) trained for this frame rate and at most this
+    many frames, or WaveformError in one line naming the waveform's and what each
+    supports."""
+    ests = []
+    for name in SHIPPED:
+        est = _shipped(name)
+        if _rate_ok(est.meta, fs_hz) and frames >= int(est.meta["frames"]):
+            return est
+        ests.append(est)
+    what = " or ".join(f"{supports(e.meta)} ({e.meta['name']})" for e in ests)
+    raise WaveformError(f"{where}: frame rate {fs_hz:g} Hz, {frames} frames "
+                        f"({frames / fs_hz * 1e3:.4g} ms); the posterior estimators support "
+                        f"{what} (use --region-method profile)")
 
 
 def check_supported(data: np.ndarray, fs_hz: float, units: str, est: Estimator,
@@ -79,7 +141,8 @@ def check_supported(data: np.ndarray, fs_hz: float, units: str, est: Estimator,
     what differs from what it was trained on (frame rate, length, channels, units,
     amplitude scale). A longer waveform is cut to its first frames (said in the notes)."""
     m = est.meta
-    need_fs, need_n = float(m["frame_rate_hz"]), int(m["frames"])
+    lo, _ = _rate_range(m)
+    need_n = int(m["frames"])
     notes: list[str] = []
     x = np.asarray(data, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != len(CHANNELS):
@@ -89,17 +152,18 @@ def check_supported(data: np.ndarray, fs_hz: float, units: str, est: Estimator,
     if units != m["units"]:
         raise WaveformError(f"{where}: units {units!r}; the posterior estimator supports "
                             f"{m['units']!r} (calibrated displacements)")
-    if abs(float(fs_hz) - need_fs) > 1e-6 * need_fs:
+    if not _rate_ok(m, fs_hz):
+        only = " only" if isinstance(m["frame_rate_hz"], float | int) else ""
         raise WaveformError(f"{where}: frame rate {fs_hz:g} Hz; the posterior estimator "
-                            f"supports {need_fs:g} Hz only (use --method profile)")
+                            f"{m['name']} supports {supports(m).split(' with ')[0]}{only} "
+                            f"(use --region-method profile)")
     if x.shape[0] < need_n:
-        raise WaveformError(f"{where}: {x.shape[0]} frames ({x.shape[0] / need_fs * 1e3:g} "
-                            f"ms); the posterior estimator supports {need_n} frames "
-                            f"({need_n / need_fs * 1e3:g} ms) or more (use --method "
-                            f"profile)")
+        raise WaveformError(f"{where}: {x.shape[0]} frames ({x.shape[0] / fs_hz * 1e3:g} "
+                            f"ms); the posterior estimator {m['name']} supports "
+                            f"{supports(m)} (use --region-method profile)")
     if x.shape[0] > need_n:
         notes.append(f"the first {need_n} of {x.shape[0]} frames are read (the estimator "
-                     f"was trained on {need_n})")
+                     f"{m['name']} was trained on {need_n})")
         x = x[:need_n]
     if not np.isfinite(x).all():
         raise WaveformError(f"{where}: holds non-finite values; the posterior estimator "
@@ -107,22 +171,39 @@ def check_supported(data: np.ndarray, fs_hz: float, units: str, est: Estimator,
     return x, notes
 
 
-def posterior(waveform: Any, *, estimator: str | Estimator = "population",
+def estimator_features(x: np.ndarray, fs_hz: float, est: Estimator) -> np.ndarray:
+    """The features (1, F) estimator `est` reads of frames x (frames, 6) at fs_hz."""
+    setting = est.meta.get("setting")
+    if setting is None:
+        with np.errstate(all="ignore"):
+            return features(x[None], float(fs_hz))
+    from .settings import get_setting
+
+    return get_setting(setting["name"]).features(x[None], float(fs_hz))
+
+
+def posterior(waveform: Any, *, estimator: str | Estimator = "auto",
               samples: int = 4000, levels: tuple[float, ...] = LEVELS,
               seed: int = 0) -> Posterior:
     """The posterior of (Q_lr, Q_ap) and the class for a `Waveform` (or (data, fs_hz)):
-    `samples` draws, HDRs at `levels`. Refuses (WaveformError, one line) a waveform the
-    estimator was not trained for (`check_supported`) or whose amplitude or f0 lies
-    outside the training population's 0.1-99.9 % range."""
-    est = load_estimator(estimator) if isinstance(estimator, str) else estimator
+    `samples` draws, HDRs at `levels`. `estimator` "auto" takes the shipped one trained for
+    the waveform's frame rate and length (`select_estimator`: population at 2000 Hz and
+    512 frames or more, clip30 at 3000-8000 Hz and 30 frames or more). Refuses
+    (WaveformError, one line) a waveform no estimator was trained for (`check_supported`)
+    or whose amplitude or f0 lies outside the training population's 0.1-99.9 % range."""
     if isinstance(waveform, tuple):
         data, fs, units, where = waveform[0], waveform[1], "cm", "waveform"
     else:
         data, fs, units = waveform.data, waveform.fs_hz, waveform.units
         where = getattr(waveform, "path", "") or "waveform"
+    if isinstance(estimator, Estimator):
+        est = estimator
+    elif estimator == "auto":
+        est = select_estimator(float(fs), int(np.shape(data)[0]), where)
+    else:
+        est = load_estimator(estimator)
     x, notes = check_supported(data, fs, units, est, where)
-    with np.errstate(all="ignore"):
-        f = features(x[None], float(fs))
+    f = estimator_features(x, float(fs), est)
     names = est.meta["features"]
     if not np.isfinite(f).all():
         raise WaveformError(f"{where}: no first harmonic of the glottal opening (no "
@@ -130,6 +211,8 @@ def posterior(waveform: Any, *, estimator: str | Estimator = "population",
                             f"sustained vibration only")
     for key, what in (("log_g1", "first-harmonic amplitude of the opening"),
                       ("log_f0", "f0 of the opening")):
+        if f"{key}_range" not in est.meta:
+            continue
         v = float(f[0, names.index(key)])
         lo, hi = est.meta[f"{key}_range"]
         if not lo <= v <= hi:
@@ -137,7 +220,7 @@ def posterior(waveform: Any, *, estimator: str | Estimator = "population",
             raise WaveformError(
                 f"{where}: {what} {np.exp(v):.4g} {unit} lies outside the "
                 f"{np.exp(lo):.4g}-{np.exp(hi):.4g} {unit} of the training population "
-                f"(scale or units wrong?); use --method profile")
+                f"(scale or units wrong?); use --region-method profile")
     return from_features(f[0], est, samples=samples, levels=levels, seed=seed, notes=notes)
 
 
@@ -154,7 +237,20 @@ def from_features(feat: np.ndarray, est: Estimator, *, samples: int = 4000,
     regions = {float(lv): _region(mix, q[0], ld, float(lv)) for lv in levels}
     labels = default_classifier().predict(q[0, :, 0], q[0, :, 1]).labels.astype(str)
     probs = {c: float(np.mean(labels == c)) for c in CANONICAL_CLASSES}
-    return Posterior(q[0], ld, regions, probs, mix, est, list(notes or []))
+    return Posterior(q[0], ld, regions, probs, mix, est, list(notes or []),
+                     class_information(probs, est.meta["class_base_rates"]))
+
+
+def class_information(probs: dict[str, float], base: dict[str, float]) -> float:
+    """1 − H(p)/H(base rates) (entropies in nats): 0 when the class probabilities are as
+    uncertain as the prior's base rates, 1 when one class is certain (negative when more
+    uncertain than the prior)."""
+    def entropy(p: np.ndarray) -> float:
+        p = p[p > 0]
+        return float(-(p * np.log(p)).sum())
+
+    h_base = entropy(np.array([base[c] for c in CANONICAL_CLASSES]))
+    return 1.0 - entropy(np.array([probs[c] for c in CANONICAL_CLASSES])) / h_base
 
 
 def _region(mix: Mixture, q: np.ndarray, ld: np.ndarray, level: float) -> Region:

@@ -83,32 +83,30 @@ def regenerate(bank: Bank, ids: np.ndarray):
 
 
 def predictive_check(frames: np.ndarray | None, est: Estimator, bank: Bank | None = None,
-                     k: int = K, seed: int = 0, feats: np.ndarray | None = None
-                     ) -> dict[str, Any]:
-    """The check (module docstring) of waveform `frames` (frames, 6) cm at the estimator's
-    frame rate: {"passed", "p_value", "distance", "replicates", "sustained_replicates",
+                     k: int = K, seed: int = 0, feats: np.ndarray | None = None,
+                     fs_hz: float | None = None) -> dict[str, Any]:
+    """The check (module docstring) of waveform `frames` (frames, 6) cm at frame rate
+    `fs_hz` (None: the estimator's, which a population estimator has one of):
+    {"passed", "p_value", "distance", "replicates", "sustained_replicates",
     "best_misfit_px", "wall_s"}. With `frames` None, of the waveform's features `feats`
-    (F,) alone (no time-domain misfit: the false-alarm measurement on held-out patients)."""
-    from ..analysis import least_squares_delay
-    from ..analysis.alignment import shift_signal
-    from ..run.simulate import simulate
-    from .observe import FEATURES, camera_frames, features
-
+    (F,) alone (no time-domain misfit: the false-alarm measurement on held-out patients).
+    For a setting estimator (`meta["setting"]`, e.g. clip30) the replicates are seen
+    through that setting's camera at the waveform's frame rate."""
     t0 = time.perf_counter()
     bank = bank or load_bank(est.meta["name"])
-    fs = float(est.meta["frame_rate_hz"])
-    f_obs = features(frames[None], fs) if frames is not None else np.asarray(feats)[None]
+    fs = float(est.meta["frame_rate_hz"]) if fs_hz is None else float(fs_hz)
+    names = list(est.meta["features"])
+    if frames is not None:
+        from .api import estimator_features
+
+        f_obs = estimator_features(frames, fs, est)
+    else:
+        f_obs = np.asarray(feats)[None]
     c_obs = bank.project(f_obs, est)[0]
     near = np.argsort(((bank.coords - c_obs) ** 2).sum(axis=1))[:k]
     ens, lat, prior = regenerate(bank, bank.ids[near])
-    cam = prior.camera
-    fine_fs = cam.frame_rate_hz * cam.oversample
-    res = simulate(ens, duration_ms=cam.simulate_ms, fs_hz=fine_fs, progress=False)
-    fine = np.where(np.isfinite(res.edges), res.edges, 0.0)
-    rep = camera_frames(fine, fine_fs, cam, lat["glottal_px"], lat["noise_px"],
-                        lat["start_ms"], np.random.default_rng(seed))
-    f_rep = features(rep, fs)
-    ok = np.isfinite(f_rep).all(axis=1) & ~res.diverged
+    rep, f_rep, diverged, px = _replicates(ens, lat, prior, est, fs, seed)
+    ok = np.isfinite(f_rep).all(axis=1) & ~diverged
     c_rep = bank.project(f_rep[ok], est)
     out: dict[str, Any] = {"replicates": int(k), "sustained_replicates": int(ok.sum())}
     if ok.sum() < 20:
@@ -133,15 +131,17 @@ def predictive_check(frames: np.ndarray | None, est: Estimator, bank: Bank | Non
         out.update({"passed": bool(p >= P_MIN), "p_value": p, "distance": d_obs,
                     "distance_replicates_median": float(np.median(d_rep))})
     good = np.flatnonzero(ok)
-    if good.size and frames is not None:
-        # A period of delays (and two frames): a replicate starts at its own random phase.
-        span = int(np.ceil(fs / np.exp(f_obs[0, FEATURES.index("log_f0")]))) + 2
-        n_w = frames.shape[0] - span - 4
+    # A period of delays (and two frames): a replicate starts at its own random phase.
+    span = int(np.ceil(fs / np.exp(f_obs[0, names.index("log_f0")]))) + 2
+    n_w = (frames.shape[0] - span - 4) if frames is not None else 0
+    if good.size and n_w >= 8:
+        from ..analysis import least_squares_delay
+        from ..analysis.alignment import shift_signal
+
         mod = rep[good]
         tau = least_squares_delay(frames[:n_w], mod, 1, span + 1)
         al = shift_signal(mod, np.arange(n_w)[None, :] + tau[:, None])
         rms = np.sqrt(np.mean((frames[None, :n_w] - al) ** 2, axis=(1, 2)))
-        px = cam.glottal_length_cm / np.sqrt(np.prod(cam.glottal_px))
         out["best_misfit_px"] = float(rms.min() / px)
     out["wall_s"] = time.perf_counter() - t0
     out["method"] = (f"posterior predictive: the {k} nearest training patients simulated "
@@ -149,6 +149,37 @@ def predictive_check(frames: np.ndarray | None, est: Estimator, bank: Bank | Non
                      f"(Mahalanobis, {bank.coords.shape[1]} principal components of the "
                      f"features); passed when p >= {P_MIN:g}")
     return out
+
+
+def _replicates(ens, lat: dict[str, np.ndarray], prior, est: Estimator, fs: float,
+                seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(replicate frames, their features, diverged, a typical pixel in cm) of the
+    regenerated members through the estimator's camera at frame rate fs."""
+    from ..run.simulate import simulate
+    from .observe import camera_frames, features
+
+    setting = est.meta.get("setting")
+    if setting is None:
+        cam = prior.camera
+        fine_fs = cam.frame_rate_hz * cam.oversample
+        res = simulate(ens, duration_ms=cam.simulate_ms, fs_hz=fine_fs, progress=False)
+        fine = np.where(np.isfinite(res.edges), res.edges, 0.0)
+        rep = camera_frames(fine, fine_fs, cam, lat["glottal_px"], lat["noise_px"],
+                            lat["start_ms"], np.random.default_rng(seed))
+        px = cam.glottal_length_cm / np.sqrt(np.prod(cam.glottal_px))
+        return rep, features(rep, fs), res.diverged, px
+    from .settings import FINE_HZ, GLOTTAL_LENGTH_CM, get_setting
+
+    s = get_setting(setting["name"])
+    rng = np.random.default_rng(seed)
+    drawn = s.draw(len(ens), rng)
+    drawn["frame_rate_hz"] = np.full(len(ens), fs)  # the waveform's, known
+    res = simulate(ens, duration_ms=max(s.simulate_ms, 317.0), fs_hz=FINE_HZ,
+                   progress=False)
+    fine = np.where(np.isfinite(res.edges), res.edges, 0.0)
+    rep = s.observe(fine, drawn, rng)
+    px = GLOTTAL_LENGTH_CM / np.sqrt(np.prod(s.glottal_px))
+    return rep, s.features(rep, drawn["frame_rate_hz"]), res.diverged, px
 
 
 def prior_sha256(name: str) -> str:
@@ -159,19 +190,30 @@ def prior_sha256(name: str) -> str:
     return hashlib.sha256(prior_path(name).read_bytes()).hexdigest()
 
 
-def build_bank(sweep: Path, est: Estimator, n_bank: int = 30000, n_comp: int = 16,
-               seed: int = 0) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The bank arrays and meta from a training sweep (`tools/train_posterior.py`)."""
-    from ..sweep.run import read_members, read_spec
-    from .observe import FEATURES
+def build_bank(sweep: Path, est: Estimator, setting: str | None = None,
+               n_bank: int = 30000, n_comp: int = 16, seed: int = 0
+               ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The bank arrays and meta from a training sweep (`tools/train_posterior.py`), or with
+    `setting` from a `tools/simulate_settings.py` folder."""
+    names = list(est.meta["features"])
+    if setting is None:
+        from ..sweep.run import read_members, read_spec
 
-    spec = read_spec(sweep)
-    df = read_members(sweep)
-    ok = df["sustained"].to_numpy() & np.isfinite(df[list(FEATURES)].to_numpy()).all(axis=1)
-    sub = df[ok]
+        spec = read_spec(sweep)
+        df = read_members(sweep)
+        df = df[df["sustained"].to_numpy()]
+        gen = {"prior": spec.prior, "seed": spec.seed, "shard_members": spec.shard_members,
+               "members": spec.members, "sweep_fingerprint": spec.fingerprint}
+    else:
+        from .settings import read_generated
+
+        g, _, df = read_generated(sweep, setting)
+        gen = {"prior": g["prior"], "seed": g["seed"], "shard_members": g["shard_members"],
+               "members": g["members"], "setting": setting}
+    sub = df[np.isfinite(df[names].to_numpy()).all(axis=1)]
     rng = np.random.default_rng(seed)
     pick = np.sort(rng.choice(len(sub), size=min(n_bank, len(sub)), replace=False))
-    f = sub[list(FEATURES)].to_numpy(dtype=np.float64)[pick]
+    f = sub[names].to_numpy(dtype=np.float64)[pick]
     w = est.weights
     z = np.clip(np.nan_to_num((f - w["feat_mean"]) / w["feat_std"], nan=0.0), -8, 8)
     mean = z.mean(axis=0)
@@ -180,8 +222,6 @@ def build_bank(sweep: Path, est: Estimator, n_bank: int = 30000, n_comp: int = 1
     arrays = {"ids": sub["member"].to_numpy()[pick].astype(np.int32),
               "coords": ((z - mean) @ comp.T).astype(np.float16),
               "mean": mean.astype(np.float32), "components": comp.astype(np.float32)}
-    meta = {"prior": spec.prior, "prior_sha256": prior_sha256(spec.prior),
-            "seed": spec.seed, "shard_members": spec.shard_members,
-            "members": spec.members, "sweep_fingerprint": spec.fingerprint,
-            "bank": int(len(pick)), "components": n_comp}
+    meta = {**gen, "prior_sha256": prior_sha256(gen["prior"]), "bank": int(len(pick)),
+            "components": n_comp}
     return arrays, meta

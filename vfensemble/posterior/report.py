@@ -39,6 +39,8 @@ def posterior_lines(block: dict[str, Any]) -> list[str]:
     probs = block["class_probabilities"]
     lines.append("  posterior class probabilities: " + ", ".join(
         f"{c} {p:.2f}" for c, p in sorted(probs.items(), key=lambda kv: -kv[1])))
+    if block.get("separates_classes") is False:
+        lines.append("  " + separation_text(block))
     chk = block["predictive_check"]
     if chk.get("passed") is False:
         lines.append(f"  predictive check FAILED (p = {chk.get('p_value', 0):.3f}): the "
@@ -47,6 +49,15 @@ def posterior_lines(block: dict[str, Any]) -> list[str]:
         lines.append(f"  predictive check passed (p = {chk['p_value']:.2f}, "
                      f"{chk['sustained_replicates']} replicates)")
     return lines
+
+
+def separation_text(block: dict[str, Any]) -> str:
+    """The sentence that says the waveform cannot separate the classes."""
+    return (f"this waveform cannot separate the classes: its class probabilities hold "
+            f"{block['class_information']:.2f} of the information of a certain answer "
+            f"(1 - entropy / the prior's entropy; below {block['separation_min']:g} the top "
+            f"class is right little more often than the prior's most common class), so "
+            f"they stay near the population's base rates")
 
 
 def posterior_markdown(block: dict[str, Any]) -> str:
@@ -62,9 +73,11 @@ def posterior_markdown(block: dict[str, Any]) -> str:
     chk = block["predictive_check"]
     verdict = ("passed" if chk.get("passed") else "FAILED: the waveform is unlike the "
                "population the estimator learned; read the profile region instead")
+    sep = (f"Note: {separation_text(block)}.\n\n"
+           if block.get("separates_classes") is False else "")
     return (f"## Posterior\n\n{block['method']}; prior {block['prior']}.\n\n"
             f"| level | Q_lr | Q_ap | pieces |\n|---|---|---|---|\n{rows}\n\n"
-            f"Class probabilities: {probs}.\n\nPredictive check: {verdict} "
+            f"Class probabilities: {probs}.\n\n{sep}Predictive check: {verdict} "
             f"(p = {chk.get('p_value', float('nan')):.3f}).\n\n")
 
 
@@ -95,18 +108,19 @@ def posterior_answer(target: Any, seed: int = 0) -> tuple[Posterior | None, dict
     import time
 
     from ..errors import WaveformError
-    from .api import check_supported, posterior
+    from .api import check_supported, posterior, select_estimator
     from .check import predictive_check
-    from .estimator import load_estimator
 
     t0 = time.perf_counter()
-    est = load_estimator()
+    where = getattr(target, "path", "") or "waveform"
     try:
+        est = select_estimator(float(target.fs_hz), int(target.data.shape[0]), where)
         post = posterior(target, estimator=est, seed=seed)
     except WaveformError as exc:
         return None, refused_block(str(exc))
     frames, _ = check_supported(target.data, target.fs_hz, target.units, est)
-    block = posterior_block(post, predictive_check(frames, est, seed=seed))
+    block = posterior_block(post, predictive_check(frames, est, seed=seed,
+                                                   fs_hz=float(target.fs_hz)))
     block["wall_s"] = time.perf_counter() - t0
     return post, block
 
