@@ -154,3 +154,28 @@ def test_cuda_only_when_available(tmp_path):
     else:
         assert proc.returncode == 2, proc.stderr
         assert "no usable CUDA device" in proc.stderr and not out.exists()
+
+
+def test_float32_kernels_follow_float64_on_a_periodic_set(h1_run, tmp_path):
+    """`--precision f32` (its own process: Taichi's float type is one per process) runs the
+    f32 kernels, with twice the lanes, and H1's edges stay within 1e-4 cm of f64's over 60 ms
+    (amplitude about 0.1 cm; f32 resolves about 1e-7 cm per step)."""
+    out = tmp_path / "H1_f32"
+    run = subprocess.run([sys.executable, "-m", "vfensemble", "simulate", "--subject", "H1",
+                          "--duration", "60", "--precision", "f32", "--out", str(out)],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    f64 = pd.read_csv(h1_run[0] / "signals.csv").to_numpy()
+    f32 = pd.read_csv(out / "signals.csv").to_numpy()
+    diff = np.abs(f32[:, 1:] - f64[:, 1:]).max()
+    assert 0 < diff < 1e-4, diff  # not the f64 kernels (0), and close to them
+
+
+def test_precision_is_one_choice_per_process():
+    from vfensemble.kernels import backend
+
+    backend.init("cpu")
+    with pytest.raises(RuntimeError, match="precision=f64; cannot switch"):
+        backend.init("cpu", precision="f32")
+    with pytest.raises(ValueError, match="precision: expected one of f64, f32, got 'f16'"):
+        backend.init("cpu", precision="f16")

@@ -160,6 +160,9 @@ def _num(x: float | None) -> str:
 RECORDINGS = Path("recordings")
 DT_RANGE_MS = (1e-7, 1.0)  # RK4 steps: below 1e-7 ms a run takes days, above 1 ms it diverges
 
+PRECISION_HELP = ("Kernel floats: f64 (default) or f32 (twice the SIMD lanes; accuracy in "
+                  "docs/performance.md).")
+
 
 def out_help(command: str, stem: str = "input stem") -> str:
     """The --out help of every command: one default rule, stated the same way."""

@@ -9,7 +9,8 @@ from pathlib import Path
 import typer
 
 from ..run.simulate import DEFAULT_DT_MS
-from ._app import DT_RANGE_MS, app, bounded, echo, guarded
+from ._app import DT_RANGE_MS, PRECISION_HELP, app, bounded, echo, guarded
+from .simulate import Precision
 
 MAX_MEMBERS = 10_000_000  # the kernel runs in memory-budgeted chunks; beyond this, hours
 
@@ -34,6 +35,7 @@ def bench(
                                    "(vf_ens.c, nominal.json): time the kernel against it."),
     repeats: int = typer.Option(3, "--repeats", callback=bounded(1, 100),
                                 help="Interleaved repeats (--yardstick)."),
+    precision: Precision = typer.Option(Precision.f64, "--precision", help=PRECISION_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Integrate seven-mass ensembles and report members/s against scipy solve_ivp."""
@@ -65,12 +67,12 @@ def bench(
             from ..run.yardstick import check_folder, compare, format_compare
 
             check_folder(yardstick)  # a bad folder fails before Taichi starts
-            init("cpu", threads)
+            init("cpu", threads, precision=precision.value)
             res = compare(yardstick, ns, repeats, threads)
             echo(json.dumps(res, indent=2) if as_json else format_compare(res))
             return
         from ..run.bench import format_bench, run_bench
 
-        init("cpu", threads)
+        init("cpu", threads, precision=precision.value)
         res = run_bench(ns, duration, dt, budget_mb, scipy_members)
         echo(json.dumps(res, indent=2) if as_json else format_bench(res))

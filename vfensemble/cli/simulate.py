@@ -8,7 +8,17 @@ from pathlib import Path
 import typer
 
 from ..run.simulate import DEFAULT_DT_MS
-from ._app import DT_RANGE_MS, app, bounded, default_out, echo, fail, guarded, out_help
+from ._app import (
+    DT_RANGE_MS,
+    PRECISION_HELP,
+    app,
+    bounded,
+    default_out,
+    echo,
+    fail,
+    guarded,
+    out_help,
+)
 
 OUT_HELP = out_help("simulate", "subject, params stem or preset")
 
@@ -44,6 +54,11 @@ class BodyDamping(StrEnum):
 class Arch(StrEnum):
     cpu = "cpu"
     cuda = "cuda"
+
+
+class Precision(StrEnum):
+    f64 = "f64"
+    f32 = "f32"
 
 
 def resolve_params(subject: str | None, params: Path | None, preset: str | None,
@@ -106,6 +121,7 @@ def simulate(
     arch: Arch = typer.Option(Arch.cpu, "--arch", help="Taichi backend."),
     threads: int = typer.Option(None, "--threads", callback=bounded(1, 1024),
                                 help="CPU threads (default: all)."),
+    precision: Precision = typer.Option(Precision.f64, "--precision", help=PRECISION_HELP),
     out: Path = typer.Option(None, "--out",
                              help=OUT_HELP),
 ) -> None:
@@ -125,7 +141,7 @@ def simulate(
                 else preset.value if preset is not None else "nominal")
         out = default_out(out, "simulate", stem)
         with staged_outputs(out, OUTPUTS) as stage:
-            init(arch.value, threads)
+            init(arch.value, threads, precision=precision.value)
             run(ps, stage, duration, dt, fs, states, shown=out)
 
 

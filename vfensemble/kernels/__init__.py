@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .backend import init, initialized
+from .backend import init, initialized, np_real, precision
 from .body_cover import (
     LANES,
     LANES_MAX_N,
@@ -27,7 +27,8 @@ from .body_cover import (
 )
 
 __all__ = ["LANES", "LANES_MAX_N", "UNROLL_MAX_N", "ChunkOutput", "StateLayout", "aero_names",
-           "build", "build_looped", "columns", "constants", "init", "initialized", "run_chunk"]
+           "build", "build_looped", "columns", "constants", "init", "initialized", "precision",
+           "run_chunk"]
 
 SLICE_S = 0.5  # target wall time of one launch (s): no measurable loss (docs/performance.md)
 FIRST_SLICE_STEPS = 16  # the first launch is short: it measures the speed
@@ -60,8 +61,9 @@ def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
     """
     N = values.shape[0]
     S = StateLayout(n).size
-    C = constants(values, n)
-    Y = np.array(y0, dtype=np.float64, order="C", copy=True)
+    real = np_real()  # the kernels' float type (f64 unless the process chose f32)
+    C = constants(values, n).astype(real)
+    Y = np.array(y0, dtype=real, order="C", copy=True)
     looped = n > UNROLL_MAX_N
     if looped:  # its arrays are [member, row, lane] with one lane
         kernel = build_looped(n, body, aero, shared)
@@ -73,9 +75,10 @@ def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
         kernel = build(n, body, aero, shared, lanes)
         status = np.full(N, -1, dtype=np.int32)
         state = (C, Y)
-    E = np.empty((N, n_samples, 2 * n))
-    X = np.empty((N, n_samples, S)) if want_states else np.empty((1, 1, 1))
-    A = np.empty((N, n_samples, len(aero_names(n)))) if want_aero else np.empty((1, 1, 1))
+    E = np.empty((N, n_samples, 2 * n), dtype=real)
+    X = np.empty((N, n_samples, S), dtype=real) if want_states else np.empty((1, 1, 1), real)
+    A = (np.empty((N, n_samples, len(aero_names(n))), dtype=real) if want_aero
+         else np.empty((1, 1, 1), real))
     step, todo = 0, FIRST_SLICE_STEPS
     while True:
         stop = min(n_steps, step + todo)
@@ -95,7 +98,10 @@ def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
     status = status.reshape(N)
     if looped:
         Y = np.where((status >= 0)[:, None], F[:, :, 0], Y[:, :, 0])
-    outs = [E, X if want_states else None, A if want_aero else None]
+    # the rest of the package works in float64 whatever the kernels ran in
+    outs = [o.astype(np.float64, copy=False) if o is not None else None
+            for o in (E, X if want_states else None, A if want_aero else None)]
+    Y = Y.astype(np.float64, copy=False)
     for i in np.flatnonzero(status >= 0):
         first = -(-int(status[i]) // decim)
         for o in outs:

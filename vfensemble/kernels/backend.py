@@ -9,12 +9,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from ..errors import SpecError
 from .target import configure as configure_target
 
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 
 ARCHES = ("cpu", "cuda")
+PRECISIONS = ("f64", "f32")
 
 
 def cache_dir() -> Path:
@@ -80,21 +84,30 @@ def _quiet_stdout():
         os.close(saved)
 
 
-def init(arch: str = "cpu", threads: int | None = None, fast_math: bool = True) -> Any:
+def init(arch: str = "cpu", threads: int | None = None, fast_math: bool = True,
+         precision: str | None = None) -> Any:
     """Initialise Taichi once; later calls must ask for the same backend.
 
-    `arch` is "cpu" (default, x64 float64) or "cuda" (only when named: probing GPU backends
-    on a machine without one can crash the process). Calling `ti.init` twice would
-    invalidate every compiled kernel, so a second, different request is an error.
+    `arch` is "cpu" (default, x64) or "cuda" (only when named: probing GPU backends on a
+    machine without one can crash the process). `precision` is the kernels' floating-point
+    type, "f64" (default) or "f32" (twice the lanes per vector; its accuracy against f64 in
+    docs/performance.md): Taichi's literals take the process's default type, so it is one
+    choice per process; None keeps the one already made (else f64). Calling `ti.init` twice
+    would invalidate every compiled kernel, so a second, different request is an error.
     """
-    want = (arch, threads, fast_math)
+    if precision is not None and precision not in PRECISIONS:
+        raise SpecError(f"precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
     if "config" in _state:
-        if _state["config"] != want and not (threads is None and arch == _state["config"][0]):
+        have = _state["config"]
+        if ((threads is not None or arch != have[0]) and (arch, threads, fast_math) != have[:3]
+                or precision not in (None, have[3])):
             raise RuntimeError(
-                f"Taichi already initialised with arch={_state['config'][0]!r}, "
-                f"threads={_state['config'][1]}, fast_math={_state['config'][2]}; "
-                f"cannot switch to {want} in the same process")
+                f"Taichi already initialised with arch={have[0]!r}, threads={have[1]}, "
+                f"fast_math={have[2]}, precision={have[3]}; cannot switch to "
+                f"{(arch, threads, fast_math, precision)} in the same process")
         return _state["ti"]
+    precision = precision or "f64"
+    want = (arch, threads, fast_math, precision)
     if arch not in ARCHES:
         raise ValueError(f"arch: expected one of {ARCHES}, got {arch!r}")
     if arch == "cuda":
@@ -106,9 +119,10 @@ def init(arch: str = "cpu", threads: int | None = None, fast_math: bool = True) 
         cpu = configure_target().cache_name if arch == "cpu" else "default"
         # kernels compiled for one target are not reused under another (the offline cache
         # holds the optimized, vectorized IR, with or without `contract` on its arithmetic)
-        folder = cache_dir() / "taichi" / cpu
+        folder = cache_dir() / "taichi" / (cpu + ("-f32" if precision == "f32" else ""))
         drop_stale_cache_locks(folder)
-        kwargs: dict[str, Any] = dict(default_fp=ti.f64, fast_math=fast_math,
+        kwargs: dict[str, Any] = dict(default_fp=ti.f32 if precision == "f32" else ti.f64,
+                                      fast_math=fast_math,
                                       log_level=ti.WARN, offline_cache=True,
                                       offline_cache_file_path=str(folder),
                                       # the state vector is unrolled on purpose (S = 4(2n+1))
@@ -119,6 +133,22 @@ def init(arch: str = "cpu", threads: int | None = None, fast_math: bool = True) 
     _state["config"] = want
     _state["ti"] = ti
     return ti
+
+
+def precision() -> str:
+    """The kernels' floating-point type in this process ("f64" before `init`)."""
+    return _state["config"][3] if "config" in _state else "f64"
+
+
+def real() -> Any:
+    """The Taichi type of the kernels' floats (after `init`)."""
+    ti = _state["ti"]
+    return ti.f32 if precision() == "f32" else ti.f64
+
+
+def np_real() -> type:
+    """The numpy type of the kernels' floats: arrays passed to a kernel must have it."""
+    return np.float32 if precision() == "f32" else np.float64
 
 
 _PROBE = """

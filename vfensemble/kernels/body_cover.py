@@ -26,7 +26,7 @@ from functools import cache
 import numpy as np
 
 from ..model.params import layout
-from .backend import init, initialized
+from .backend import init, initialized, precision, real
 from .target import current as current_target
 
 RHO_AIR = 1.14e-3  # g/cm^3, thesis eq. 2.14
@@ -165,7 +165,8 @@ def default_lanes(n: int, arch: str = "cpu") -> int:
     if n > LANES_MAX_N or arch != "cpu":
         return 0
     target = current_target()
-    return LANES_512 if target is not None and target.vector_bits == 512 else LANES
+    lanes = LANES_512 if target is not None and target.vector_bits == 512 else LANES
+    return 2 * lanes if precision() == "f32" else lanes  # one register holds twice the f32
 
 
 def build(n: int, body: str, aero: str, shared: bool = False, lanes: int | None = None):
@@ -185,6 +186,7 @@ def build(n: int, body: str, aero: str, shared: bool = False, lanes: int | None 
 @cache
 def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
     ti = init()
+    fp = real()  # f64, or f32 where the process chose it (backend.init)
     sl = StateLayout(n)
     S, V = sl.size, sl.n_pos
     col = columns(n)
@@ -227,7 +229,7 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
     @ti.func
     def gaps(C: ti.template(), mbr, y):
         """g_βi = (x^R + d^R) + (x^L + d^L) for every layer and segment (eq. 3.1)."""
-        g = ti.Vector.zero(ti.f64, 2 * n)
+        g = ti.Vector.zero(fp, 2 * n)
         for la in ti.static(range(2)):
             for i in ti.static(range(n)):
                 g[la * n + i] = (y[sl.pos(1, la, i)] + cs(C, mbr, o_d + fls(1, la, i))
@@ -237,7 +239,7 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
     @ti.func
     def pressures(C: ti.template(), mbr, g):
         ps = cs(C, mbr, o_ps)
-        p = ti.Vector.zero(ti.f64, n)
+        p = ti.Vector.zero(fp, n)
         if ti.static(seg_aero):
             for i in ti.static(range(n)):
                 L = cs(C, mbr, o_L + i)
@@ -257,7 +259,7 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
     @ti.func
     def rhs(C: ti.template(), mbr, y):
         """Equations of motion of docs/model.md (eqs. 3.1-3.5) of member mbr."""
-        dy = ti.Vector.zero(ti.f64, S)
+        dy = ti.Vector.zero(fp, S)
         g = gaps(C, mbr, y)
         p = pressures(C, mbr, g)
         for f in ti.static(range(2)):
@@ -341,14 +343,14 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
         A[em, s, n_aero - 1] = a_min * ti.sqrt(2.0 * cs(C, mbr, o_ps) / RHO_AIR)  # eq. 2.14
 
     @ti.kernel
-    def integrate(C: ti.types.ndarray(dtype=ti.f64, ndim=2),
-                  Y: ti.types.ndarray(dtype=ti.f64, ndim=2),
-                  E: ti.types.ndarray(dtype=ti.f64, ndim=3),
-                  X: ti.types.ndarray(dtype=ti.f64, ndim=3),
-                  A: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    def integrate(C: ti.types.ndarray(dtype=fp, ndim=2),
+                  Y: ti.types.ndarray(dtype=fp, ndim=2),
+                  E: ti.types.ndarray(dtype=fp, ndim=3),
+                  X: ti.types.ndarray(dtype=fp, ndim=3),
+                  A: ti.types.ndarray(dtype=fp, ndim=3),
                   status: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  step0: ti.i32, step1: ti.i32, last: ti.i32, decim: ti.i32, dt: ti.f64,
-                  bound: ti.f64, want_states: ti.i32, want_aero: ti.i32):
+                  step0: ti.i32, step1: ti.i32, last: ti.i32, decim: ti.i32, dt: fp,
+                  bound: fp, want_states: ti.i32, want_aero: ti.i32):
         """Advance every healthy member from step step0 to step1 (its state Y in place).
 
         C (N, constants), Y (N, S). Output sample s is the state after s·decim steps,
@@ -359,7 +361,7 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
         """
         for mbr in range(C.shape[0]):
             if status[mbr] < 0:
-                y = ti.Vector.zero(ti.f64, S)
+                y = ti.Vector.zero(fp, S)
                 for j in ti.static(range(S)):
                     y[j] = Y[mbr, j]
                 n_out = E.shape[1]
@@ -399,14 +401,14 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
     per_member = set(range(o_im, o_im + 4 * n)) | set(range(o_k, o_k + 4 * n))
 
     @ti.kernel
-    def integrate_lanes(C: ti.types.ndarray(dtype=ti.f64, ndim=2),
-                        Y: ti.types.ndarray(dtype=ti.f64, ndim=2),
-                        E: ti.types.ndarray(dtype=ti.f64, ndim=3),
-                        X: ti.types.ndarray(dtype=ti.f64, ndim=3),
-                        A: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    def integrate_lanes(C: ti.types.ndarray(dtype=fp, ndim=2),
+                        Y: ti.types.ndarray(dtype=fp, ndim=2),
+                        E: ti.types.ndarray(dtype=fp, ndim=3),
+                        X: ti.types.ndarray(dtype=fp, ndim=3),
+                        A: ti.types.ndarray(dtype=fp, ndim=3),
                         status: ti.types.ndarray(dtype=ti.i32, ndim=1),
                         step0: ti.i32, step1: ti.i32, last: ti.i32, decim: ti.i32,
-                        dt: ti.f64, bound: ti.f64, want_states: ti.i32, want_aero: ti.i32):
+                        dt: fp, bound: fp, want_states: ti.i32, want_aero: ti.i32):
         """The contract of `integrate`, W members per block in SIMD lanes.
 
         Each block copies its members' constants and states into local (column, lane)
@@ -419,10 +421,10 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
         """
         N = C.shape[0]
         for blk in range((N + W - 1) // W):
-            Cl = ti.Matrix.zero(ti.f64, NC, W)
-            Yl = ti.Matrix.zero(ti.f64, S, W)
-            Kl = ti.Matrix.zero(ti.f64, S, W)  # the last RK4 stage's slopes
-            Al = ti.Matrix.zero(ti.f64, S, W)  # their weighted sum
+            Cl = ti.Matrix.zero(fp, NC, W)
+            Yl = ti.Matrix.zero(fp, S, W)
+            Kl = ti.Matrix.zero(fp, S, W)  # the last RK4 stage's slopes
+            Al = ti.Matrix.zero(fp, S, W)  # their weighted sum
             alive = ti.Vector.zero(ti.i32, W)
             bad = ti.Vector.zero(ti.i32, W)
             n_alive = 0
@@ -500,7 +502,6 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
                         Y[blk * W + l, j] = Yl[j, l]
 
     return integrate_lanes
-# prototype: appended into body_cover.py namespace
 
 
 # n above which the looped kernel is built: the unrolled one's compile time grows steeply
@@ -522,6 +523,7 @@ def build_looped(n: int, body: str, aero: str, shared: bool = False):
 @cache
 def _build_looped(n: int, body: str, aero: str, shared: bool):
     ti = init()
+    fp = real()
     W = 1
     sl = StateLayout(n)
     S, V, PF = sl.size, sl.n_pos, sl.per_fold
@@ -543,7 +545,7 @@ def _build_looped(n: int, body: str, aero: str, shared: bool):
     @ti.func
     def cst(C: ti.template(), blk, name: ti.template(), idx):
         """Constant `name`[idx] of every lane (member 0's for all in the shared variant)."""
-        v = ti.Vector.zero(ti.f64, W)
+        v = ti.Vector.zero(fp, W)
         if ti.static(shared and name not in per_member):
             v = ti.Vector([C[0, col[name] + idx, 0] for _ in ti.static(range(W))])
         else:
@@ -568,8 +570,8 @@ def _build_looped(n: int, body: str, aero: str, shared: bool):
                 put(p, i, pressure(L * ti.max(row(g, i), 0.0), L * ti.max(row(g, n + i), 0.0),
                                    ps))
         else:
-            a_lo = ti.Vector.zero(ti.f64, W)
-            a_up = ti.Vector.zero(ti.f64, W)
+            a_lo = ti.Vector.zero(fp, W)
+            a_up = ti.Vector.zero(fp, W)
             for i in range(n):
                 L = cst(C, blk, "L", i)
                 a_lo += L * ti.max(row(g, i), 0.0)
@@ -584,7 +586,7 @@ def _build_looped(n: int, body: str, aero: str, shared: bool):
         """Equations of motion of docs/model.md (eqs. 3.1-3.5): dy[o + j] = ẏ_j."""
         aero_state(C, blk, y, g, p)
         for f in range(2):
-            put(fb, f, ti.Vector.zero(ti.f64, W))
+            put(fb, f, ti.Vector.zero(fp, W))
         for mq in range(4 * n):  # cover mass mq = (f*2 + l)*n + i
             f = mq // (2 * n)
             la = (mq // n) % 2
@@ -592,8 +594,8 @@ def _build_looped(n: int, body: str, aero: str, shared: bool):
             q = f * PF + la * n + i
             x = row(y, q)
             v = row(y, V + q)
-            xb = ti.Vector.zero(ti.f64, W)
-            vb = ti.Vector.zero(ti.f64, W)
+            xb = ti.Vector.zero(fp, W)
+            vb = ti.Vector.zero(fp, W)
             if ti.static(moving):
                 xb = row(y, f * PF + 2 * n)
                 vb = row(y, V + f * PF + 2 * n)
@@ -624,8 +626,8 @@ def _build_looped(n: int, body: str, aero: str, shared: bool):
                 put(dy, o + qb, vb)
                 put(dy, o + V + qb, fbf * cst(C, blk, "inv_m_body", f))
             else:
-                put(dy, o + qb, ti.Vector.zero(ti.f64, W))
-                put(dy, o + V + qb, ti.Vector.zero(ti.f64, W))
+                put(dy, o + qb, ti.Vector.zero(fp, W))
+                put(dy, o + V + qb, ti.Vector.zero(fp, W))
 
     @ti.func
     def advance(y: ti.template(), k4: ti.template(), r, sixth, bound):
@@ -639,15 +641,15 @@ def _build_looped(n: int, body: str, aero: str, shared: bool):
         return bad
 
     @ti.kernel
-    def integrate(C: ti.types.ndarray(dtype=ti.f64, ndim=3),
-                  Y: ti.types.ndarray(dtype=ti.f64, ndim=3),
-                  F: ti.types.ndarray(dtype=ti.f64, ndim=3),
-                  E: ti.types.ndarray(dtype=ti.f64, ndim=3),
-                  X: ti.types.ndarray(dtype=ti.f64, ndim=3),
-                  A: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    def integrate(C: ti.types.ndarray(dtype=fp, ndim=3),
+                  Y: ti.types.ndarray(dtype=fp, ndim=3),
+                  F: ti.types.ndarray(dtype=fp, ndim=3),
+                  E: ti.types.ndarray(dtype=fp, ndim=3),
+                  X: ti.types.ndarray(dtype=fp, ndim=3),
+                  A: ti.types.ndarray(dtype=fp, ndim=3),
                   status: ti.types.ndarray(dtype=ti.i32, ndim=2),
-                  step0: ti.i32, step1: ti.i32, last: ti.i32, decim: ti.i32, dt: ti.f64,
-                  bound: ti.f64, want_states: ti.i32, want_aero: ti.i32):
+                  step0: ti.i32, step1: ti.i32, last: ti.i32, decim: ti.i32, dt: fp,
+                  bound: fp, want_states: ti.i32, want_aero: ti.i32):
         """Advance every block from step step0 to step1 (its state Y updated in place).
 
         C (blocks, constants, lanes), Y and F (blocks, S, lanes), status (blocks, lanes);
@@ -658,12 +660,12 @@ def _build_looped(n: int, body: str, aero: str, shared: bool):
         from zeros (never on its blow-up) and its outputs are the caller's to overwrite.
         """
         for blk in range(C.shape[0]):
-            y = ti.Matrix.zero(ti.f64, S, W)
-            ys = ti.Matrix.zero(ti.f64, S, W)
-            k4 = ti.Matrix.zero(ti.f64, 4 * S, W)
-            g = ti.Matrix.zero(ti.f64, 2 * n, W)
-            p = ti.Matrix.zero(ti.f64, n, W)
-            fb = ti.Matrix.zero(ti.f64, 2, W)
+            y = ti.Matrix.zero(fp, S, W)
+            ys = ti.Matrix.zero(fp, S, W)
+            k4 = ti.Matrix.zero(fp, 4 * S, W)
+            g = ti.Matrix.zero(fp, 2 * n, W)
+            p = ti.Matrix.zero(fp, n, W)
+            fb = ti.Matrix.zero(fp, 2, W)
             alive = ti.Vector.zero(ti.i32, W)
             for r in range(S):
                 for l in ti.static(range(W)):
@@ -698,9 +700,9 @@ def _build_looped(n: int, body: str, aero: str, shared: bool):
                                     X[blk * W + l, s, j] = y[j, l]
                         if want_aero != 0:
                             aero_state(C, blk, y, g, p)
-                            a_lo = ti.Vector.zero(ti.f64, W)
-                            a_up = ti.Vector.zero(ti.f64, W)
-                            a_min = ti.Vector.zero(ti.f64, W)
+                            a_lo = ti.Vector.zero(fp, W)
+                            a_up = ti.Vector.zero(fp, W)
+                            a_min = ti.Vector.zero(fp, W)
                             for i in range(n):
                                 L = cst(C, blk, "L", i)
                                 al = L * ti.max(row(g, i), 0.0)
