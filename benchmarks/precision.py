@@ -11,6 +11,10 @@ speed (2 threads, the yardstick's members, medians of per-repeat ratios). Accura
   edge difference f32 - f64 (cm), and the f0 of the glottal opening in each (Hz);
 - the sweep `--sweep` (the main job's spec by default, every member): the fraction of
   members whose regime agrees, and the f0 difference on the members both call periodic.
+
+Both against a control: the same f64 kernels without fused multiply-add, two correct float64
+builds whose last bits differ, so that what f32 changes reads against what any change of
+rounding changes on the irregular members.
 """
 
 from __future__ import annotations
@@ -62,7 +66,12 @@ elif what == "sweep":
 
 
 def child(precision: str, what: str, out: str, *extra: str) -> str:
+    """Run CHILD for `precision`: "f64", "f32", or "f64-nofma" (f64 with every multiply and
+    add rounded apart, VFENSEMBLE_FP_CONTRACT=off: the control that shows how far two
+    correct float64 builds already disagree on the same members)."""
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    if precision == "f64-nofma":
+        precision, env["VFENSEMBLE_FP_CONTRACT"] = "f64", "off"
     run = subprocess.run([sys.executable, "-c", CHILD, precision, what, out, *extra],
                          capture_output=True, text=True, env=env, timeout=3600)
     if run.returncode != 0:
@@ -100,38 +109,43 @@ def speed(members: int, steps: int, repeats: int, tmp: Path, yardstick: str) -> 
 
 def sets(tmp: Path) -> dict:
     got = {}
-    for p in ("f64", "f32"):
+    for p in ("f64", "f32", "f64-nofma"):
         child(p, "sets", str(tmp / f"sets_{p}.npz"))
         got[p] = np.load(tmp / f"sets_{p}.npz")
-    e64, e32 = got["f64"]["edges"], got["f32"]["edges"]
-    diff = np.abs(e32 - e64).max(axis=(1, 2))
-    f64, f32 = glottal_f0(e64), glottal_f0(e32)
-    return {"sets": [str(i) for i in got["f64"]["ids"]],
-            "max_edge_diff_cm": diff.tolist(), "peak_to_peak_cm": np.ptp(e64, axis=1).max(
-                axis=1).tolist(),
-            "f0_f64_hz": f64.tolist(), "f0_f32_hz": f32.tolist(),
-            "max_f0_diff_hz": float(np.abs(f32 - f64).max())}
+    e64 = got["f64"]["edges"]
+    f0 = {p: glottal_f0(got[p]["edges"]) for p in got}
+    res = {"sets": [str(i) for i in got["f64"]["ids"]],
+           "peak_to_peak_cm": np.ptp(e64, axis=1).max(axis=1).tolist(),
+           "f0_f64_hz": f0["f64"].tolist()}
+    for p, key in (("f32", ""), ("f64-nofma", "nofma_")):
+        res[f"{key}max_edge_diff_cm"] = np.abs(got[p]["edges"] - e64).max(axis=(1, 2)).tolist()
+        res[f"{key}max_f0_diff_hz"] = float(np.abs(f0[p] - f0["f64"]).max())
+    return res
 
 
 def sweep(name: str, tmp: Path) -> dict:
     import pandas as pd
 
     tables, secs = {}, {}
-    for p in ("f64", "f32"):
+    for p in ("f64", "f32", "f64-nofma"):
         out = tmp / f"sweep_{p}"
         secs[p] = json.loads(child(p, "sweep", str(out), name).strip().splitlines()[-1])[
             "seconds"]
-        tables[p] = pd.read_parquet(out / "members_all.parquet").sort_values("member")
-    a, b = tables["f64"].reset_index(drop=True), tables["f32"].reset_index(drop=True)
-    same = a["regime"].to_numpy() == b["regime"].to_numpy()
-    periodic = (a["regime"] == "periodic") & (b["regime"] == "periodic")
-    df0 = np.abs(a.loc[periodic, "f0_hz"] - b.loc[periodic, "f0_hz"])
-    mix = pd.crosstab(a["regime"], b["regime"]).to_dict()
-    return {"spec": name, "members": len(a), "seconds": secs,
-            "regime_agreement": float(same.mean()), "regime_f64_vs_f32": mix,
-            "periodic_both": int(periodic.sum()),
-            "f0_diff_hz_median": float(df0.median()), "f0_diff_hz_p99": float(df0.quantile(0.99)),
-            "f0_diff_hz_max": float(df0.max())}
+        tables[p] = pd.read_parquet(out / "members_all.parquet").sort_values(
+            "member").reset_index(drop=True)
+    a = tables["f64"]
+    res = {"spec": name, "members": len(a), "seconds": secs}
+    for p, key in (("f32", ""), ("f64-nofma", "nofma_")):
+        b = tables[p]
+        same = a["regime"].to_numpy() == b["regime"].to_numpy()
+        periodic = (a["regime"] == "periodic") & (b["regime"] == "periodic")
+        df0 = np.abs(a.loc[periodic, "f0_hz"] - b.loc[periodic, "f0_hz"])
+        res.update({f"{key}regime_agreement": float(same.mean()),
+                    f"{key}regime_f64_vs_other": pd.crosstab(a["regime"], b["regime"]).to_dict(),
+                    f"{key}periodic_both": int(periodic.sum()),
+                    f"{key}periodic_f64": int((a["regime"] == "periodic").sum()),
+                    f"{key}f0_diff_hz_max": float(df0.max())})
+    return res
 
 
 def main() -> None:
@@ -154,8 +168,7 @@ def main() -> None:
         res["speed"] = speed(args.members, args.steps, args.repeats, tmp, args.yardstick)
         print(json.dumps(res["speed"]), flush=True)
         res["sets"] = sets(tmp)
-        print(json.dumps({k: res["sets"][k] for k in ("max_edge_diff_cm", "max_f0_diff_hz")}),
-              flush=True)
+        print(json.dumps({k: v for k, v in res["sets"].items() if "diff" in k}), flush=True)
         res["sweep"] = sweep(args.sweep, tmp)
         print(json.dumps(res["sweep"]), flush=True)
     res["load_average_end"] = os.getloadavg()[0]
