@@ -41,8 +41,8 @@ def ensemble(n: int, members: int) -> Ensemble:
 
 
 def forms(n: int) -> dict[str, dict]:
-    if n > kernels.UNROLL_MAX_N:
-        return {"looped": {}}
+    if n > kernels.UNROLL_MAX_N:  # the default lanes, and one member per block
+        return {"looped": {}, "looped_one": {"lanes": 1}}
     return {"lanes": {"lanes": kernels.body_cover.default_lanes(1)}, "one_member": {"lanes": 0}}
 
 

@@ -17,6 +17,7 @@ from .backend import init, initialized, np_real, precision
 from .body_cover import (
     LANES,
     LANES_MAX_N,
+    LOOPED_LANES,
     UNROLL_MAX_N,
     StateLayout,
     aero_names,
@@ -44,6 +45,19 @@ class ChunkOutput:
     diverged_step: np.ndarray  # (N,) int32, -1 if healthy
 
 
+def _blocks(a: np.ndarray, W: int) -> np.ndarray:
+    """(N, R) rows of members as (blocks, R, W) lanes, the last block padded with member
+    N - 1 (the looped kernel's layout)."""
+    pad = -a.shape[0] % W
+    a = np.concatenate([a, np.repeat(a[-1:], pad, axis=0)]) if pad else a
+    return np.ascontiguousarray(a.reshape(-1, W, a.shape[1]).transpose(0, 2, 1))
+
+
+def _members(a: np.ndarray, N: int) -> np.ndarray:
+    """The inverse of `_blocks`: (blocks, R, W) back to the first N member rows (N, R)."""
+    return a.transpose(0, 2, 1).reshape(-1, a.shape[1])[:N]
+
+
 def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
               n_steps: int, decim: int, dt_ms: float, n_samples: int, bound_cm: float = 1.0,
               want_states: bool = False, want_aero: bool = False, shared: bool = False,
@@ -65,19 +79,22 @@ def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
     C = constants(values, n).astype(real)
     Y = np.array(y0, dtype=real, order="C", copy=True)
     looped = n > UNROLL_MAX_N
-    if looped:  # its arrays are [member, row, lane] with one lane
-        kernel = build_looped(n, body, aero, shared)
-        C, Y = C[:, :, None].copy(), Y[:, :, None].copy()
+    rows = N  # output rows: the looped kernel's last block is padded to whole lanes
+    if looped:  # its arrays are [block, row, lane]; lanes past N copy member N - 1
+        W = LOOPED_LANES if lanes is None else max(1, int(lanes))
+        kernel = build_looped(n, body, aero, shared, W)
+        rows = -(-N // W) * W
+        C, Y = (_blocks(a, W) for a in (C, Y))
         F = np.empty_like(Y)  # the state at which a member stopped
-        status = np.full((N, 1), -1, dtype=np.int32)
+        status = np.full((rows // W, W), -1, dtype=np.int32)
         state: tuple[np.ndarray, ...] = (C, Y, F)
     else:
         kernel = build(n, body, aero, shared, lanes)
         status = np.full(N, -1, dtype=np.int32)
         state = (C, Y)
-    E = np.empty((N, n_samples, 2 * n), dtype=real)
-    X = np.empty((N, n_samples, S), dtype=real) if want_states else np.empty((1, 1, 1), real)
-    A = (np.empty((N, n_samples, len(aero_names(n))), dtype=real) if want_aero
+    E = np.empty((rows, n_samples, 2 * n), dtype=real)
+    X = np.empty((rows, n_samples, S), dtype=real) if want_states else np.empty((1, 1, 1), real)
+    A = (np.empty((rows, n_samples, len(aero_names(n))), dtype=real) if want_aero
          else np.empty((1, 1, 1), real))
     step, todo = 0, FIRST_SLICE_STEPS
     while True:
@@ -95,11 +112,11 @@ def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
         # next slice: SLICE_S at the speed just measured, growing at most 4x at a time
         todo = max(1, min(4 * (stop - step), int((stop - step) * SLICE_S / max(elapsed, 1e-6))))
         step = stop
-    status = status.reshape(N)
+    status = status.reshape(rows)[:N]
     if looped:
-        Y = np.where((status >= 0)[:, None], F[:, :, 0], Y[:, :, 0])
+        Y = np.where((status >= 0)[:, None], _members(F, N), _members(Y, N))
     # the rest of the package works in float64 whatever the kernels ran in
-    outs = [o.astype(np.float64, copy=False) if o is not None else None
+    outs = [o[:N].astype(np.float64, copy=False) if o is not None else None
             for o in (E, X if want_states else None, A if want_aero else None)]
     Y = Y.astype(np.float64, copy=False)
     for i in np.flatnonzero(status >= 0):

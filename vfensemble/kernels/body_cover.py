@@ -507,24 +507,28 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
 # n above which the looped kernel is built: the unrolled one's compile time grows steeply
 # with n, the looped one's slowly (docs/performance.md).
 UNROLL_MAX_N = 5
+# members per block of the looped kernel: 4 ran 1.6-1.7x one at n = 10 and 30, 8 no faster
+# than one at n = 10 (docs/performance.md, per-n table)
+LOOPED_LANES = 4
 
 
-def build_looped(n: int, body: str, aero: str, shared: bool = False):
+def build_looped(n: int, body: str, aero: str, shared: bool = False, lanes: int | None = None):
     """Compile the looped integrator for one (n, body, aero), for large n.
 
     The same equations, but Taichi sees one cover mass at a time: masses, segments, RK4
     stages and state rows are run-time loops over local arrays, so the code size, and the
-    compile time, do not grow with n. Arrays are laid out `[block, row, lane]` with one
-    lane per block (the layout of an attempt at SIMD lanes; see docs/performance.md).
+    compile time, do not grow with n. Arrays are laid out `[block, row, lane]`, `lanes`
+    members per block (None: LOOPED_LANES), each row a vector of lanes that LLVM packs into
+    vector instructions.
     """
-    return _build_looped(n, body, aero, bool(shared))
+    return _build_looped(n, body, aero, bool(shared), int(lanes or LOOPED_LANES))
 
 
 @cache
-def _build_looped(n: int, body: str, aero: str, shared: bool):
+def _build_looped(n: int, body: str, aero: str, shared: bool, lanes: int = 1):
     ti = init()
     fp = real()
-    W = 1
+    W = lanes
     sl = StateLayout(n)
     S, V, PF = sl.size, sl.n_pos, sl.per_fold
     col = columns(n)

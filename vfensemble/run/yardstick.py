@@ -30,6 +30,7 @@ import shutil
 import subprocess
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -268,25 +269,37 @@ def compare(folder: Path, sizes: tuple[int, ...] = (1000, 10000), repeats: int =
         ens = kernel_ensemble(m, k, nom)
         rows = []
         for _ in range(repeats):
-            row = {f"{name}_s": run_kernel(ens, nom, n_steps, **form)[1]
-                   for name, form in FORMS.items()}
+            row: dict[str, float] = {}
+            for name, form in FORMS.items():
+                row |= _timed(name, partial(run_kernel, ens, nom, n_steps, **form))
             for impl, path in libs.items():
-                row[f"{impl}_s"] = run_c(path, m, k, nom, n_steps, threads, impl)[1]
+                row |= _timed(impl, partial(run_c, path, m, k, nom, n_steps, threads, impl))
             rows.append(row)
         entry: dict[str, Any] = {"n_members": N, "runs": rows}
-        for key in rows[0]:
+        for key in (k for k in rows[0] if not k.endswith("_cpu_s")):
             med = float(np.median([r[key] for r in rows]))
             entry[key.replace("_s", "_member_steps_per_s")] = N * n_steps / med
         pairs = [("kernel", "scalar"), ("shared", "scalar")]
         for impl in libs:
             pairs += [(name, impl) for name in FORMS]
         for fast, base in pairs:  # > 1: `fast` is faster
-            ratios = [r[f"{base}_s"] / r[f"{fast}_s"] for r in rows]
-            entry[f"{fast}_over_{base}"] = float(np.median(ratios))
-            entry[f"{fast}_over_{base}_range"] = [float(min(ratios)), float(max(ratios))]
+            for clock in ("", "_cpu"):
+                ratios = [r[f"{base}{clock}_s"] / r[f"{fast}{clock}_s"] for r in rows]
+                entry[f"{fast}_over_{base}{clock}"] = float(np.median(ratios))
+                entry[f"{fast}_over_{base}{clock}_range"] = [float(min(ratios)),
+                                                             float(max(ratios))]
         res["sizes"].append(entry)
     res["load_average"]["end"] = os.getloadavg()[0]  # 1-minute averages: the cores are shared
     return res
+
+
+def _timed(name: str, run: Any) -> dict[str, float]:
+    """Wall seconds of `run()` (its own clock) and the CPU seconds this process spent in it
+    (all threads): on a shared machine the CPU time leaves out the time a thread waited
+    for a core, so its ratios move less with the neighbours' load than the wall clock's."""
+    c0 = time.process_time()
+    seconds = run()[1]
+    return {f"{name}_s": seconds, f"{name}_cpu_s": time.process_time() - c0}
 
 
 def format_compare(res: dict[str, Any]) -> str:
@@ -319,7 +332,13 @@ def format_compare(res: dict[str, Any]) -> str:
         lines.append(f"{e['n_members']:>8} " + " ".join(f"{r:>11.2f}" for r in rates)
                      + f" {ratios[0]:>9.2f} {ratios[1]:>12.2f} {ratios[2]:>9.2f}"
                      f" {ratios[3]:>9.2f} {e['kernel_over_scalar']:>14.2f}")
+    for e in res["sizes"]:
+        if "kernel_over_simd_cpu" in e:
+            lines.append(f"{e['n_members']:>8} by CPU time: kernel/C "
+                         f"{e['kernel_over_c_cpu']:.2f}, kernel/SIMD "
+                         f"{e['kernel_over_simd_cpu']:.2f}")
     lines.append("(member-steps per second; ratios > 1: the first is faster; kernel: members "
                  "in SIMD lanes, scalar: one member per iteration, shared: scalar with "
-                 "shared constants; C: vf_ens.c, SIMD C: vf_ens_simd.c)")
+                 "shared constants; C: vf_ens.c, SIMD C: vf_ens_simd.c; by CPU time: the "
+                 "same ratios of this process's CPU seconds, less sensitive to other load)")
     return "\n".join(lines)
