@@ -45,16 +45,22 @@ def test_a_named_target_the_host_cannot_run_is_refused():
     tg.check_request("x86-64-v3", "v4")  # a lower level is allowed
 
 
+BAD_SETTINGS = [
+    (tg.ENV, "pentium-mmx-turbo", f"error: {tg.ENV}='pentium-mmx-turbo': not an x86-64 CPU "
+     "name of LLVM 15 that this module knows (use auto, host, x86-64-v3, x86-64-v4 or knl)"),
+    (tg.CONTRACT_ENV, "sometimes", f"error: {tg.CONTRACT_ENV}='sometimes': use on or off"),
+]
+
+
 @pytest.mark.skipif(not X86_LINUX, reason="x86-64 Linux only")
-def test_a_bad_target_name_is_one_line_and_exit_2(tmp_path):
-    env = {**os.environ, tg.ENV: "pentium-mmx-turbo", "VFENSEMBLE_CACHE": str(tmp_path)}
+@pytest.mark.parametrize("var,value,message", BAD_SETTINGS, ids=["cpu", "contract"])
+def test_a_bad_target_setting_is_one_line_and_exit_2(tmp_path, var, value, message):
+    env = {**os.environ, var: value, "VFENSEMBLE_CACHE": str(tmp_path)}
     out = subprocess.run([sys.executable, "-m", "vfensemble", "simulate", "--duration", "5",
                           "--out", str(tmp_path / "out")], capture_output=True, text=True,
                          env=env, timeout=300)
     assert out.returncode == 2, out.stderr
-    assert out.stderr.strip().splitlines() == [
-        f"error: {tg.ENV}='pentium-mmx-turbo': not an x86-64 CPU name of LLVM 15 that this "
-        "module knows (use auto, host, x86-64-v3, x86-64-v4 or knl)"]
+    assert out.stderr.strip().splitlines() == [message]
     assert not (tmp_path / "out").exists()
 
 
@@ -128,14 +134,3 @@ def test_the_contraction_patch_finds_exactly_taichis_flag_store():
     assert tg._contract_site(code + store) == -1  # ambiguous: left alone
     assert tg._contract_site(code.replace(b"\x40", b"\x44")) == -1  # a SIB form: not ours
     assert tg.FMF_CONTRACT == 0x2D  # reassoc | ninf | nsz | contract
-
-
-@pytest.mark.skipif(not X86_LINUX, reason="x86-64 Linux only")
-def test_a_bad_contraction_setting_is_one_line_and_exit_2(tmp_path):
-    env = {**os.environ, tg.CONTRACT_ENV: "sometimes", "VFENSEMBLE_CACHE": str(tmp_path)}
-    out = subprocess.run([sys.executable, "-m", "vfensemble", "simulate", "--duration", "5",
-                          "--out", str(tmp_path / "out")], capture_output=True, text=True,
-                         env=env, timeout=300)
-    assert out.returncode == 2, out.stderr
-    assert out.stderr.strip().splitlines() == [
-        f"error: {tg.CONTRACT_ENV}='sometimes': use on or off"]
