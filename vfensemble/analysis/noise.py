@@ -32,12 +32,21 @@ def _hann(n: int) -> np.ndarray:
     return 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(n) / n)
 
 
-def _median_noise_var(x: np.ndarray, band: tuple[float, float] = (0.0, 1.0)) -> np.ndarray:
+def _hann_spectrum(x: np.ndarray) -> np.ndarray:
+    """The DFT (..., samples // 2 + 1) of each row of `x` (..., samples), mean removed,
+    Hann window (periodic) applied: the periodogram `noise_floor` reads."""
+    return np.fft.rfft((x - x.mean(axis=-1, keepdims=True)) * _hann(x.shape[-1]), axis=-1)
+
+
+def _median_noise_var(x: np.ndarray, band: tuple[float, float] = (0.0, 1.0),
+                      spec: np.ndarray | None = None) -> np.ndarray:
     """White-noise variance of the rows of `x` (..., samples) from the periodogram median
-    over the bins of `band` (fractions of the Nyquist frequency)."""
+    over the bins of `band` (fractions of the Nyquist frequency); `spec`: their
+    `_hann_spectrum` where the caller has it."""
     n = x.shape[-1]
     w = _hann(n)
-    spec = np.fft.rfft((x - x.mean(axis=-1, keepdims=True)) * w, axis=-1)
+    if spec is None:
+        spec = _hann_spectrum(x)
     power = (spec.real**2 + spec.imag**2)[..., 3:-1]
     k = power.shape[-1]
     if k < 8:
@@ -52,6 +61,15 @@ def noise_floor(x: np.ndarray, axis: int = -2) -> np.ndarray:
     the periodogram has too few bins to tell noise from lines."""
     x = np.moveaxis(np.asarray(x, dtype=np.float64), axis, -1)
     return np.sqrt(_median_noise_var(x))
+
+
+def noise_floor_spectrum(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`noise_floor` of the rows of `x` (..., samples) (the last axis is the samples) and
+    the Hann spectrum it was read from, (..., samples // 2 + 1) complex (mean removed,
+    periodic Hann window, numpy's DFT convention): one FFT for callers that need both."""
+    x = np.asarray(x, dtype=np.float64)
+    spec = _hann_spectrum(x)
+    return np.sqrt(_median_noise_var(x, spec=spec)), spec
 
 
 def whiteness(x: np.ndarray, axis: int = -2) -> np.ndarray:

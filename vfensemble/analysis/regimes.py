@@ -17,7 +17,7 @@ from math import gcd
 
 import numpy as np
 
-from .noise import noise_floor, periodic_residual, whiteness
+from .noise import noise_floor_spectrum, periodic_residual, whiteness
 from .spectra import amplitude_spectrum
 
 REGIMES = ("diverged", "damped", "periodic", "subharmonic", "quasiperiodic", "irregular")
@@ -81,29 +81,32 @@ def _cycles(z: np.ndarray, ptp: np.ndarray, hysteresis: float
     """
     r, s = z.shape
     low = -hysteresis * ptp[:, None]
-    up = (z[:, :-1] < 0) & (z[:, 1:] >= 0)            # event at n = index + 1
-    down = (z[:, :-1] >= low) & (z[:, 1:] < low)
-    ev = np.zeros((r, s), dtype=np.int8)
-    ev[:, 1:][up] = 1
-    ev[:, 1:][down] = -1
-    # A crossing is valid when the last event before it was a "down" (hysteresis).
-    pos = np.where(ev != 0, np.arange(s), -1)
-    last = np.maximum.accumulate(pos, axis=1)
-    prev = np.concatenate([np.full((r, 1), -1), last[:, :-1]], axis=1)
-    prev_ev = np.take_along_axis(ev, np.maximum(prev, 0), axis=1)
-    valid = (ev == 1) & (prev >= 0) & (prev_ev == -1)
-    rows, cols = np.nonzero(valid)
+    # Up: z[n-1] < 0 <= z[n]; down: z[n-1] >= low > z[n] (never at the same n: low < 0).
+    # From one comparison per sample each (z is finite).
+    neg, below = z < 0, z < low
+    up = neg[:, :-1] & ~neg[:, 1:]       # event at n = index + 1
+    # The events are sparse (two per cycle): judge them as a list, not sample by sample.
+    # A crossing is valid when the last event before it in its row was a "down"
+    # (hysteresis).
+    er, ec = np.nonzero(up | (below[:, 1:] & ~below[:, :-1]))
+    is_up = up[er, ec]
+    after_down = np.zeros(er.shape, dtype=bool)
+    after_down[1:] = (er[1:] == er[:-1]) & ~is_up[:-1]
+    valid = is_up & after_down
+    rows, cols = er[valid], ec[valid] + 1
     z0, z1 = z[rows, cols - 1], z[rows, cols]
     t_cross = cols - 1 + (-z0) / np.where(z1 > z0, z1 - z0, 1.0)
-    # Refined maxima: parabola through local maxima; elsewhere the sample itself.
-    zc = z[:, 1:-1]
-    zl, zr = z[:, :-2], z[:, 2:]
-    is_max = (zc > zl) & (zc >= zr)
-    den = zl - 2.0 * zc + zr
-    with np.errstate(divide="ignore", invalid="ignore"):
-        refined = np.where(is_max & (den < 0), zc - 0.125 * (zr - zl) ** 2 / den, zc)
+    # Refined maxima: parabola through local maxima; elsewhere the sample itself. Local
+    # maxima are sparse too: refine only those.
+    zc, zl, zr = z[:, 1:-1], z[:, :-2], z[:, 2:]
+    rising = np.diff(z, axis=1) > 0  # z[n+1] > z[n] exactly when their difference is > 0
+    mr, mc = np.nonzero(rising[:, :-1] & ~rising[:, 1:])  # zc > zl and zc >= zr
+    c_, l_, r_ = zc[mr, mc], zl[mr, mc], zr[mr, mc]
+    den = l_ - 2.0 * c_ + r_
+    concave = den < 0
     vals = z.copy()
-    vals[:, 1:-1] = refined
+    vals[mr[concave], mc[concave] + 1] = (c_[concave] - 0.125 * (r_[concave] - l_[concave]) ** 2
+                                          / den[concave])
     flat = vals.ravel()
     starts = rows * s + cols
     if starts.size == 0:
@@ -115,13 +118,12 @@ def _cycles(z: np.ndarray, ptp: np.ndarray, hysteresis: float
     # Pack complete cycles (a crossing followed by one in the same row) per row.
     rows_c = rows[same_row]
     rank = np.arange(rows_c.size) - np.searchsorted(rows_c, rows_c, side="left")
-    keep = np.ones(rank.shape, dtype=bool)
-    n_cyc = np.bincount(rows_c[keep], minlength=r)
+    n_cyc = np.bincount(rows_c, minlength=r)
     j = int(n_cyc.max()) if n_cyc.size else 0
     vmax = np.full((r, max(j, 1)), np.nan)
     tdur = np.full((r, max(j, 1)), np.nan)
-    vmax[rows_c[keep], rank[keep]] = seg_max[same_row][keep]
-    tdur[rows_c[keep], rank[keep]] = dur[same_row][keep]
+    vmax[rows_c, rank] = seg_max[same_row]
+    tdur[rows_c, rank] = dur[same_row]
     first = np.full(r, np.nan)
     lastc = np.full(r, np.nan)
     first_idx = np.searchsorted(rows, np.arange(r), side="left")
@@ -163,13 +165,17 @@ def _ratio(f_l: np.ndarray, f_r: np.ndarray, tol: float) -> tuple[np.ndarray, np
     return np.where(found, pq[:, 0], 0), np.where(found, pq[:, 1], 0)
 
 
-def _spectral(ref: np.ndarray, fs_hz: float, f_cycle: np.ndarray, period: np.ndarray,
-              sigma: np.ndarray, n_peaks: int = 24) -> tuple[np.ndarray, np.ndarray]:
+def _spectral(spec: np.ndarray, n: int, fs_hz: float, f_cycle: np.ndarray,
+              period: np.ndarray, sigma: np.ndarray, n_peaks: int = 24
+              ) -> tuple[np.ndarray, np.ndarray]:
     """Line fraction of the power and the strongest subharmonic/fundamental amplitude ratio
     (0 where the subharmonic line does not stand `NOISE_Z` noise amplitudes above the noise
-    of σ `sigma` (R,))."""
-    f, amp, _ = amplitude_spectrum(ref, fs_hz, window="hann", axis=-1)
-    w = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(ref.shape[1]) / ref.shape[1])
+    of σ `sigma` (R,)), from the Hann spectra `spec` (R, n // 2 + 1) of windows of `n`
+    samples (`noise.noise_floor_spectrum`: mean removed, `spectra.amplitude_spectrum`'s
+    convention)."""
+    w = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(n) / n)
+    f = np.fft.rfftfreq(n, 1.0 / fs_hz)
+    amp = 2.0 * np.abs(spec) / w.sum()
     noise_amp = 2.0 * sigma * np.sqrt(np.sum(w * w)) / np.sum(w)  # rms amplitude per bin
     p = amp**2
     p[:, :3] = 0.0  # DC and drift (the Hann main lobe is ±2 bins)
@@ -194,7 +200,7 @@ def _spectral(ref: np.ndarray, fs_hz: float, f_cycle: np.ndarray, period: np.nda
         return np.max(np.stack([amp[np.arange(len(k)), k + o] for o in (-1, 0, 1)]), axis=0)
 
     a_c = line(f_cycle)
-    sub = np.zeros(len(ref))
+    sub = np.zeros(len(spec))
     for kp in range(2, int(period.max(initial=1)) + 1):
         sel = period == kp
         if not np.any(sel):
@@ -207,24 +213,33 @@ def _spectral(ref: np.ndarray, fs_hz: float, f_cycle: np.ndarray, period: np.nda
     return frac, sub_ratio
 
 
-def _noise_removed_ptp(x: np.ndarray, sigma: np.ndarray | None) -> np.ndarray:
+def _noise_removed_ptp(x: np.ndarray, sigma: np.ndarray | None, axis: int = -2
+                       ) -> np.ndarray:
     """Peak-to-peak (..., channels) of `x` (..., samples, channels), each scaled by the part
-    of its rms that is not noise of σ `sigma` (..., channels), √(1 − σ²/variance)."""
-    ptp = np.ptp(x, axis=-2)
+    of its rms that is not noise of σ `sigma` (..., channels), √(1 − σ²/variance). `axis`
+    is that of the samples (-1 for channel-major `x` (..., channels, samples))."""
+    ptp = np.ptp(x, axis=axis)
     if sigma is None:
         return ptp
-    var = np.var(x, axis=-2)
+    var = np.var(x, axis=axis)
     with np.errstate(divide="ignore", invalid="ignore"):
         keep = np.sqrt(np.clip(1.0 - sigma**2 / var, 0.0, 1.0))
     return np.where(var > 0, ptp * keep, 0.0)
 
 
-def _thirds(x: np.ndarray, noise: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """Largest-channel noise-removed peak-to-peak of the middle and last thirds (...,)."""
-    s = x.shape[-2]
+def _thirds(x: np.ndarray, noise: np.ndarray | None, axis: int = -2
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Largest-channel noise-removed peak-to-peak of the middle and last thirds (...,);
+    `axis` as in `_noise_removed_ptp`."""
+    axis = axis % x.ndim
+    s = x.shape[axis]
     third = s // 3
-    mid = _noise_removed_ptp(x[..., s - 2 * third:s - third, :], noise).max(axis=-1)
-    last = _noise_removed_ptp(x[..., s - third:, :], noise).max(axis=-1)
+
+    def window(a: int, b: int) -> np.ndarray:
+        return x[(slice(None),) * axis + (slice(a, b),)]
+
+    mid = _noise_removed_ptp(window(s - 2 * third, s - third), noise, axis).max(axis=-1)
+    last = _noise_removed_ptp(window(s - third, s), noise, axis).max(axis=-1)
     return mid, last
 
 
@@ -313,9 +328,13 @@ def classify_regimes(edges: np.ndarray, fs_hz: float, diverged: np.ndarray | Non
                      for name in Regimes.__dataclass_fields__))
 
 
-def _diverged(x: np.ndarray, diverged: np.ndarray | None, max_abs: float) -> np.ndarray:
-    finite = np.isfinite(x).all(axis=(1, 2))
-    div = ~finite | ~(np.abs(np.where(np.isfinite(x), x, 0.0)) <= max_abs).all(axis=(1, 2))
+def _diverged(hi: np.ndarray, lo: np.ndarray, diverged: np.ndarray | None, max_abs: float
+              ) -> np.ndarray:
+    """Members with a non-finite value or one beyond `max_abs`, from the largest `hi` and
+    smallest `lo` value of each of their channels (members, channels), NaN where a
+    channel holds one."""
+    peak = np.max(np.maximum(hi, -lo), axis=1)  # NaN propagates
+    div = ~np.isfinite(peak) | ~(peak <= max_abs)
     if diverged is not None:
         div |= np.asarray(diverged, dtype=bool)
     return div
@@ -351,36 +370,51 @@ def _classify_chunk(x: np.ndarray, fs_hz: float, diverged: np.ndarray | None,
                     line_fraction: float, excess_max: float, fit_tol: float) -> Regimes:
     m, s, c = x.shape
     x = np.asarray(x, dtype=np.float64)
-    div = _diverged(x, diverged, max_abs)
-    x = np.where(div[:, None, None], 0.0, x)
+    # Channel-major copy (members, channels, samples): every reduction over the samples
+    # then runs along contiguous memory (over the middle axis it ran 3-5x slower). Each
+    # row's extremes, read once, serve the divergence test, the section and the ptp.
+    xt = np.array(np.moveaxis(x, 2, 1), order="C")
+    hi, lo = xt.max(axis=-1), xt.min(axis=-1)  # (m, c); NaN where a row holds one
+    div = _diverged(hi, lo, diverged, max_abs)
+    if div.any():
+        x = np.where(div[:, None, None], 0.0, x)
+        xt[div], hi[div], lo[div] = 0.0, 0.0, 0.0
     if s < MIN_SAMPLES:
         return _too_short(x, div)
-    sigma = noise_floor(x)  # (m, c)
+    sigma, spec = noise_floor_spectrum(xt)  # (m, c); (m, c, bins)
     # Last third against the middle third: the first third of a tail window may still hold
     # the start transient (P2 settles on a small limit cycle only after ~80 ms).
-    ptp_prev, ptp_last = _thirds(x, sigma)
+    ptp_prev, ptp_last = _thirds(xt, sigma, axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         ptp_ratio = np.where(ptp_prev > 0, ptp_last / ptp_prev, 0.0)
-    damped = ~div & ~sustained(x, noise=sigma, ratio=damp_ratio, floor=floor)
+    # `sustained` (every value is finite here), from the same thirds.
+    need = np.maximum(floor, NOISE_PTP * np.max(sigma, axis=-1))
+    damped = ~div & ~((ptp_last >= damp_ratio * ptp_prev) & (ptp_last >= need))
 
     # Poincaré section per channel: rows are (member, channel).
     # Excursions: left edges are negative (docs/model.md §2); flipping them makes every
     # channel cross its section on the opening flank, which is slower and better sampled
     # than the closing flank.
-    sign = np.where(np.arange(c) < c // 2, -1.0, 1.0)
-    z = np.moveaxis(x * sign, 2, 1).reshape(m * c, s)
+    left = np.arange(c) < c // 2
+    z = xt * np.where(left, -1.0, 1.0)[:, None]
     # Section at mid-range, on the steep flanks: the mean can sit near the kink where the
-    # folds close, where a linearly interpolated crossing time is poor.
-    z = z - 0.5 * (z.max(axis=1, keepdims=True) + z.min(axis=1, keepdims=True))
-    ptp = np.ptp(z, axis=1)
+    # folds close, where a linearly interpolated crossing time is poor. (The flipped rows'
+    # extremes are the others' negated: exact, as are max(z - a) = max(z) - a and ptp.)
+    z_hi, z_lo = np.where(left, -lo, hi), np.where(left, -hi, lo)
+    centre = 0.5 * (z_hi + z_lo)
+    z -= centre[..., None]
+    z = z.reshape(m * c, s)
+    ptp = ((z_hi - centre) - (z_lo - centre)).reshape(m * c)
     vmax, tdur, n_cyc, ends = _cycles(z, ptp, hysteresis)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # rows without cycles: NaN
         t_mean = np.nanmean(tdur, axis=1)
-        t_med = np.nanmedian(tdur, axis=1)
     per_ch = _period(vmax, tdur, n_cyc, tol * ptp, tol * t_mean, max_period).reshape(m, c)
     ptp_mc = ptp.reshape(m, c)
-    ptp_sig = _noise_removed_ptp(x, sigma)
+    with np.errstate(divide="ignore", invalid="ignore"):  # `_noise_removed_ptp`
+        var = np.var(xt, axis=-1)
+        keep = np.sqrt(np.clip(1.0 - sigma**2 / var, 0.0, 1.0))
+    ptp_sig = np.where(var > 0, (hi - lo) * keep, 0.0)
     vibrating = ptp_sig >= np.maximum(np.maximum(floor, NOISE_PTP * sigma),
                                       0.01 * ptp_sig.max(axis=1, keepdims=True))
     aperiodic = np.any(vibrating & (per_ch == 0), axis=1)
@@ -396,14 +430,12 @@ def _classify_chunk(x: np.ndarray, fs_hz: float, diverged: np.ndarray | None,
     rows = np.arange(m)
     f_l, f_r = rate[rows, il], rate[rows, ir]
     iref = np.argmax(ptp_mc, axis=1)
-    ref = x[rows, :, iref]
     cycles_ref = n_cyc.reshape(m, c)[rows, iref]
     f_cycle = rate[rows, iref]
 
     # Noise the section cannot absorb: white (not an orbit's continuum) and, over a
     # difference of two maxima, larger than the tolerance on some vibrating channel. Such a
     # member is judged by the periodic fit at its fundamental instead.
-    t_med = t_med.reshape(m, c)
     noisy = np.any(vibrating & (NOISE_Z * np.sqrt(2.0) * sigma > tol * ptp_mc), axis=1)
     excess = np.full(m, np.nan)
     # ... and only where the cycle maxima repeat within the tolerance widened by the noise
@@ -415,29 +447,33 @@ def _classify_chunk(x: np.ndarray, fs_hz: float, diverged: np.ndarray | None,
     if np.any(cand):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # no vibrating channel: NaN
-            white = np.nanmedian(np.where(vibrating[cand], whiteness(x[cand]), np.nan),
+            white = np.nanmedian(np.where(vibrating[cand], whiteness(xt[cand], axis=-1), np.nan),
                                  axis=1)
         cand[cand] = white >= WHITE_MIN
-    # Noise that makes the section miss or split crossings leaves cycles of about twice or
-    # half the median duration on a fold's largest channel.
-    t_rel = tdur.reshape(m, c, -1) / t_med[:, :, None]
-    with np.errstate(invalid="ignore"):
+    idx = np.flatnonzero(cand)
+    tdur_c = tdur.reshape(m, c, -1)[idx]  # (candidates, c, cycles): few, often none
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # rows without cycles: NaN
+        t_med = np.nanmedian(tdur_c, axis=2)
+        # Noise that makes the section miss or split crossings leaves cycles of about
+        # twice or half the median duration on a fold's largest channel.
+        t_rel = tdur_c / t_med[:, :, None]
         odd = np.any((t_rel > 1.6) | (t_rel < 0.6), axis=2)
-    miscounted = odd[rows, il] | odd[rows, ir]
-    for i in np.flatnonzero(cand):
-        f_c = _fundamental(x[i, :, iref[i]], fs_hz, fs_hz / t_med[i, iref[i]])
+    for j, i in enumerate(idx):
+        miscounted = odd[j, il[i]] | odd[j, ir[i]]
+        f_c = _fundamental(x[i, :, iref[i]], fs_hz, fs_hz / t_med[j, iref[i]])
         var, white_var, f_fit = periodic_residual(x[i], fs_hz, f_c)
         excess[i] = np.sum(var) / max(np.sum(white_var), 1e-300)
         if np.sum(var) <= excess_max * np.sum(white_var) + np.sum((fit_tol * ptp_sig[i]) ** 2):
             # One fundamental fits every channel: period 1, the folds locked 1:1.
             period[i], f_cycle[i] = 1, f_fit
             f_l[i] = f_r[i] = f_fit
-        elif miscounted[i]:  # each fold's rate from its spectral line instead
-            f_l[i], f_r[i] = (_fundamental(x[i, :, ch], fs_hz, fs_hz / t_med[i, ch])
+        elif miscounted:  # each fold's rate from its spectral line instead
+            f_l[i], f_r[i] = (_fundamental(x[i, :, ch], fs_hz, fs_hz / t_med[j, ch])
                               for ch in (il[i], ir[i]))
     lr_p, lr_q = _ratio(f_l, f_r, ratio_tol)
 
-    frac, sub_ratio = _spectral(ref, fs_hz, f_cycle, period, sigma[rows, iref])
+    frac, sub_ratio = _spectral(spec[rows, iref], s, fs_hz, f_cycle, period, sigma[rows, iref])
     # A Poincaré period k > 1 needs its subharmonic line in the spectrum.
     period = np.where((period > 1) & (sub_ratio < sub_min), 1, period)
 

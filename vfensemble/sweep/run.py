@@ -85,19 +85,14 @@ def analyze_shard(spec: SweepSpec, ens, points: np.ndarray, ids: np.ndarray, edg
     """The member table of one shard from its edges (M, samples, 2n) cm."""
     import pandas as pd
 
-    from ..analysis.regimes import DAMPED, DIVERGED, classify_regimes, first_harmonics
+    from ..analysis.regimes import DAMPED, DIVERGED, classify_regimes
     from ..plane.asymmetry import asymmetry_factors
 
     n_tail = int(round(spec.tail_ms * spec.fs_hz / 1000.0))
     tail = edges[:, -n_tail:]
     reg = classify_regimes(tail, spec.fs_hz, diverged)
-    f0, a0 = first_harmonics(np.where(np.isfinite(tail), tail, 0.0), spec.fs_hz)
     sustained = (reg.code != DIVERGED) & (reg.code != DAMPED)
-    a_safe = np.where(np.isfinite(a0), a0, -np.inf)
-    main = np.argmax(a_safe, axis=1)  # the largest channel carries the member's f0
-    rows = np.arange(len(ids))
-    f0_main = np.where(sustained, f0[rows, main], np.nan)
-    a_main = np.where(sustained, a0[rows, main], np.nan)
+    f0_main, a_main = _main_harmonic(tail, sustained, spec.fs_hz)
     q = asymmetry_factors(ens)
     pred = _classifier().predict(q["Q_lr"], q["Q_ap"])
     table = {"member": ids.astype(np.int64)}
@@ -121,6 +116,26 @@ def analyze_shard(spec: SweepSpec, ens, points: np.ndarray, ids: np.ndarray, edg
         "diverged": reg.code == DIVERGED,
     })
     return pd.DataFrame(table)
+
+
+def _main_harmonic(tail: np.ndarray, sustained: np.ndarray, fs_hz: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """First-harmonic frequency (Hz) and amplitude (cm) of each member's largest channel
+    (`analysis.first_harmonics` of the tail (M, samples, 2n)), NaN where the member does
+    not sustain: only those are transformed (on a damped sweep, a small minority)."""
+    from ..analysis.spectra import interpolated_fft
+
+    f0_main = np.full(len(tail), np.nan)
+    a_main = np.full(len(tail), np.nan)
+    idx = np.flatnonzero(sustained)
+    if idx.size:
+        x = np.ascontiguousarray(np.moveaxis(tail[idx], 1, 2))  # (members, channels, samples)
+        h = interpolated_fft(np.where(np.isfinite(x), x, 0.0), fs_hz, axis=-1)
+        a_safe = np.where(np.isfinite(h.a0), h.a0, -np.inf)
+        main = np.argmax(a_safe, axis=1)  # the largest channel carries the member's f0
+        rows = np.arange(idx.size)
+        f0_main[idx], a_main[idx] = h.f0_hz[rows, main], h.a0[rows, main]
+    return f0_main, a_main
 
 
 def run_shard(spec: SweepSpec, index: int, threads: int | None = None) -> ShardResult:
