@@ -24,6 +24,7 @@ confidence. Shards run locally or on a Dask cluster; the result is the same eith
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import resource
@@ -39,6 +40,7 @@ import numpy as np
 
 from ..errors import DiskFullError, VfError
 from ..io import write_json_atomic
+from .heap import keep_freed_memory
 from .lock import folder_lock, lock_holder, locked
 from .members import shard_members
 from .shards import (
@@ -56,6 +58,7 @@ from .spec import SweepSpec
 SPEC_FILE = "spec.json"
 SUMMARY_FILE = "sweep.json"
 DASK_RETRIES = 3
+IN_FLIGHT_PER_WORKER = 2  # shards queued per worker thread: one running, one waiting
 CONNECT_TIMEOUT_S = 10  # how long an unreachable --scheduler is waited for
 __all__ = ["SHARD_COLUMNS", "SHARD_DIR", "SweepError", "read_members", "read_spec",
            "run_shard", "run_sweep", "shard_path"]
@@ -71,6 +74,10 @@ class ShardResult:
     table: Any  # pandas.DataFrame, one row per member
     kernel_s: float
     analysis_s: float
+    # The peak resident memory of the process that ran it so far (MB): on a cluster, a
+    # worker's.
+    peak_rss_mb: float = 0.0
+    worker: str = ""  # the process that ran it: host:pid
 
 
 @lru_cache(maxsize=1)
@@ -146,6 +153,7 @@ def run_shard(spec: SweepSpec, index: int, threads: int | None = None) -> ShardR
 
     if initialized() is None:
         init("cpu", threads)
+    keep_freed_memory()  # the shard's temporaries reuse memory instead of faulting it in
     ens, points, ids = shard_members(spec, index)
     prior = spec.load_prior() if spec.sampling == "prior" else None
     over = prior.camera.oversample if prior is not None else 1
@@ -153,11 +161,19 @@ def run_shard(spec: SweepSpec, index: int, threads: int | None = None) -> ShardR
     [(_, res)] = list(iter_chunks(ens, duration_ms=spec.duration_ms, dt_ms=spec.dt_ms,
                                   fs_hz=spec.fs_hz * over, chunk_members=len(ens)))
     t1 = time.perf_counter()
+    # One thread: the launch holds the GIL (no overlap with the next one in this process),
+    # and splitting the members over two threads measured slower under load (24.7 ms
+    # against 20.0 ms a shard), where the kernel's cores are shared anyway.
     table = analyze_shard(spec, ens, points, ids, res.edges[:, ::over], res.diverged)
     if prior is not None:
         table = _observe(spec, prior, index, points, res.edges, table)
     t2 = time.perf_counter()
-    return ShardResult(index, table, t1 - t0, t2 - t1)
+    return ShardResult(index, table, t1 - t0, t2 - t1, _peak_rss_mb(),
+                       f"{os.uname().nodename}:{os.getpid()}")
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _observe(spec: SweepSpec, prior, index: int, points: np.ndarray, fine: np.ndarray,
@@ -254,7 +270,8 @@ def prepare_folder(spec: SweepSpec, out: str | Path, resume: bool) -> Prepared:
 
 def run_sweep(spec: SweepSpec, out: str | Path, *, resume: bool = False,
               workers: int | None = None, scheduler: str | None = None,
-              threads: int | None = None, progress: bool = True) -> dict[str, Any]:
+              threads: int | None = None, progress: bool = True,
+              memory_limit: str | float | None = "auto") -> dict[str, Any]:
     """Run every unfinished or damaged shard of `spec` into `out`.
 
     Nothing is written before the folder is checked and the cluster answers; the folder is
@@ -272,6 +289,9 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, resume: bool = False,
             (`tcp://HOST:PORT`); with neither, shards run here one after another.
         threads: Taichi threads per process (None: the machine's default).
         progress: A shards bar on stderr.
+        memory_limit: With `workers`: each worker's memory limit (Dask's: bytes, or a
+            string like "2GB"; "auto": the machine's memory shared among the workers;
+            None: no limit). A worker over it is restarted and its shard retried.
 
     Returns:
         The summary written as sweep.json: members, shards, timings (kernel, analysis, IO)
@@ -288,7 +308,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, resume: bool = False,
     holder = lock_holder(out)  # early, before a cluster starts; folder_lock decides
     if holder is not None:
         raise locked(out, holder)
-    with _executor(spec, workers, scheduler, threads) as execute:
+    with _executor(spec, workers, scheduler, threads, memory_limit) as execute:
         created = _make_folder(out)
         try:
             with folder_lock(out) as took_over:
@@ -342,6 +362,7 @@ def _run_prepared(spec: SweepSpec, out: Path, resume: bool,
     total = sum(stop - start for start, stop in map(spec.shard_range, pending))
     bar = Progress(int(total), "members", enabled=progress)
     times = {"kernel_s": 0.0, "analysis_s": 0.0, "io_s": 0.0}
+    peaks: dict[str, float] = {}  # process that ran shards -> its peak RSS (MB)
     t0 = time.perf_counter()
     try:
         for res in execute(pending):
@@ -354,6 +375,7 @@ def _run_prepared(spec: SweepSpec, out: Path, resume: bool,
             times["io_s"] += time.perf_counter() - t_io
             times["kernel_s"] += res.kernel_s
             times["analysis_s"] += res.analysis_s
+            peaks[res.worker] = max(peaks.get(res.worker, 0.0), res.peak_rss_mb)
             bar.update(len(res.table))
     finally:
         bar.close()
@@ -363,7 +385,8 @@ def _run_prepared(spec: SweepSpec, out: Path, resume: bool,
         "shards_resumed": done_before, "shard_members": spec.shard_members,
         "wall_s": wall, **times, "members_per_s": total / wall if wall > 0 else None,
         "workers": workers, "scheduler": scheduler,
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "peak_rss_mb": _peak_rss_mb(),
+        "worker_peak_rss_mb": peaks if (workers or scheduler) else {},
         "fingerprint": spec.fingerprint, "damaged": prep.damaged,
         "temps_removed": prep.temps_removed, "stale_lock": took_over,
     }
@@ -385,7 +408,8 @@ def check_parallel(workers: int | None, scheduler: str | None) -> None:
 
 @contextmanager
 def _executor(spec: SweepSpec, workers: int | None, scheduler: str | None,
-              threads: int | None) -> Iterator[Callable[[list[int]], Iterator[ShardResult]]]:
+              threads: int | None, memory_limit: str | float | None = "auto"
+              ) -> Iterator[Callable[[list[int]], Iterator[ShardResult]]]:
     """A function running shards (in this process or on Dask), its cluster connected on
     entry: an unreachable scheduler fails here, before anything is written."""
     check_parallel(workers, scheduler)
@@ -407,16 +431,28 @@ def _executor(spec: SweepSpec, workers: int | None, scheduler: str | None,
         # One Taichi thread per core share: workers must not oversubscribe the machine.
         per_worker = threads or max(1, (os.cpu_count() or 1) // workers)
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+                               dashboard_address=None, silence_logs=logging.ERROR,
+                               memory_limit=memory_limit)
         client = Client(cluster)
 
-    def execute(pending: list[int]) -> Iterator[ShardResult]:
+    def submit(i: int):
         # retries: a shard whose worker died is resubmitted to another worker.
-        futures = [client.submit(run_shard, spec, i, per_worker, retries=DASK_RETRIES,
-                                 pure=False, key=f"vfensemble-shard-{spec.fingerprint[:12]}-{i}")
-                   for i in pending]
-        for fut in as_completed(futures):
-            yield fut.result()
+        return client.submit(run_shard, spec, i, per_worker, retries=DASK_RETRIES,
+                             pure=False, key=f"vfensemble-shard-{spec.fingerprint[:12]}-{i}")
+
+    def execute(pending: list[int]) -> Iterator[ShardResult]:
+        # A bounded window of shards in flight, each future dropped once its table is
+        # here: the cluster holds a few shards' results whatever the sweep's size.
+        window = IN_FLIGHT_PER_WORKER * max(1, sum(client.nthreads().values()))
+        todo = iter(pending)
+        running = as_completed([submit(i) for i in itertools.islice(todo, window)])
+        for fut in running:
+            res = fut.result()
+            fut.release()
+            nxt = next(todo, None)
+            if nxt is not None:
+                running.add(submit(nxt))
+            yield res
 
     try:
         yield execute
