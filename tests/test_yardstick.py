@@ -120,9 +120,22 @@ def test_bench_yardstick_json(cache):
     import json
 
     result = CliRunner().invoke(app, ["bench", "--yardstick", str(FOLDER), "--sizes", "8",
-                                      "--repeats", "1", "--json"], env={"COLUMNS": "120"})
+                                      "--duration", "56", "--repeats", "1", "--json"],
+                                env={"COLUMNS": "120"})
     assert result.exit_code == 0, result.output
     res = json.loads(result.stdout)
-    assert res["gcc"] and res["agreement"]["agree"] and res["steps"] == 28000
+    assert res["gcc"] and res["agreement"]["agree"] and res["steps"] == 5600  # 56 ms at 0.01
     (entry,) = res["sizes"]
     assert entry["n_members"] == 8 and entry["kernel_over_c"] > 0
+    run = entry["runs"][0]  # every wall time comes with the process's CPU seconds
+    walls = [k for k in run if not k.endswith("_cpu_s")]
+    assert walls and all(run[k.replace("_s", "_cpu_s")] > 0 for k in walls)
+    assert entry["kernel_over_c_cpu"] > 0
+
+
+@needs_folder
+def test_bench_yardstick_refuses_another_step(tmp_path):
+    result = CliRunner().invoke(app, ["bench", "--yardstick", str(FOLDER), "--dt", "0.005"],
+                                env={"COLUMNS": "120"})
+    assert result.exit_code == 2
+    assert "--dt: the yardstick's C code steps at 0.01 ms; got 0.005" in result.output

@@ -64,11 +64,15 @@ def bench(
                 raise SpecError(f"--repeats: must be >= 1, got {repeats}")
             if not yardstick.is_dir():
                 raise SpecError(f"--yardstick: {yardstick}: no such folder")
-            from ..run.yardstick import check_folder, compare, format_compare
+            from ..run.yardstick import DT_MS, check_folder, compare, format_compare
 
             check_folder(yardstick)  # a bad folder fails before Taichi starts
+            if dt is not None and dt != DT_MS:
+                raise SpecError(f"--dt: the yardstick's C code steps at {DT_MS:g} ms; "
+                                f"got {dt:g}")
+            steps = int(round(duration / DT_MS))
             init("cpu", threads, precision=precision.value)
-            res = compare(yardstick, ns, repeats, threads)
+            res = compare(yardstick, ns, repeats, threads, steps)
             echo(json.dumps(res, indent=2) if as_json else format_compare(res))
             return
         from ..run.bench import format_bench, run_bench
