@@ -110,7 +110,7 @@ def answered_by(rep: dict) -> dict:
                                       "pieces": len(r95["pieces"])}
     if post.get("class_probabilities"):
         out["posterior_class_probabilities"] = post["class_probabilities"]
-    for key in ("separates_classes", "class_information", "prior", "wall_s"):
+    for key in ("separates_classes", "class_information", "estimator", "wall_s"):
         if key in post:
             out[f"posterior_{key}"] = post[key]
     reg = rep.get("asymmetry_region")

@@ -1,9 +1,12 @@
-"""Real clinical clips through the chain (extract -> analyze): a glottis that stays open is
-not refused, a clip of one cycle or less says what it cannot give, and a channel whose f0
-disagrees with the glottal gap's is flagged instead of printed as a measurement. Four
-clips of the project's BAGLS clip set (datasets/bagls_clips/README.md)."""
+"""Real clinical clips through the chain (extract -> analyze -> tune -> classify --tuned): a
+glottis that stays open is not refused, a clip of one cycle or less says what it cannot
+give, a channel whose f0 disagrees with the glottal gap's is flagged instead of printed as
+a measurement, and tune answers with the clip posterior (`clip30`), saying when 30 frames
+cannot separate the classes. Four clips of the project's BAGLS clip set
+(datasets/bagls_clips/README.md)."""
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -29,6 +32,74 @@ def analysed(tmp_path_factory):
         assert an.exit_code == 0, (clip, an.output)
         out[clip] = (ex, an, json.loads((base / clip / "features.json").read_text()))
     return out
+
+
+@pytest.fixture(scope="module")
+def chained(analysed, tmp_path_factory):
+    """tune (a small budget: the clip posterior answers, not the fit) then classify --tuned,
+    on the healthy clip373 (1.09 cycles) and clip365 (0.37 cycles: no fit) and on clip279
+    (muscle tension dysphonia): {clip: (tune result, report.json, classify result)}."""
+    base = tmp_path_factory.mktemp("chain")
+    out = {}
+    for clip in ("clip373", "clip365", "clip279"):
+        wave = Path(analysed[clip][2]["file"])  # the waveforms.csv analyze read
+        # BAGLS gives no calibration: the glottal length taken as 1.5 cm (as
+        # benchmarks/real_clips.py does); the clip posterior reads no absolute size.
+        axis = json.loads(wave.with_suffix(".json").read_text())["axis"]
+        tu = CliRunner().invoke(app, ["tune", str(wave), "--budget", "30", "--cm-per-px",
+                                      f"{1.5 / axis['length_px']:.6g}", "--out",
+                                      str(base / clip)], env=ENV)
+        assert tu.exit_code == 0, (clip, tu.output)
+        cl = CliRunner().invoke(app, ["classify", "--tuned", str(base / clip)], env=ENV)
+        assert cl.exit_code == 0, (clip, cl.output)
+        out[clip] = (tu, json.loads((base / clip / "report.json").read_text()), cl)
+    return out
+
+
+def _probabilities(text):
+    pairs = re.findall(r"(healthy|nodule|polyp|paralysis) ([01]\.\d+)", text)
+    return {k: float(v) for k, v in pairs}
+
+
+def test_the_whole_chain_answers_with_the_clip_posterior(chained):
+    """Each clip goes through tune and classify --tuned; the clip posterior answers (its
+    check passes, no profile region), classify reads its 95 % region and probabilities,
+    which sum to 1; no healthy clip gets a pathology above 0.8 (a false alarm)."""
+    for clip, (_, rep, cl) in chained.items():
+        post = rep["posterior"]
+        assert post["estimator"] == "clip30", post.get("estimator")
+        assert post["predictive_check"]["passed"] and "asymmetry_region" not in rep
+        probs = _probabilities(cl.stdout)
+        assert set(probs) == {"healthy", "nodule", "polyp", "paralysis"}, cl.stdout
+        assert sum(probs.values()) == pytest.approx(1.0, abs=0.01)
+        r95 = post["regions"]["0.95"]
+        assert f"Q_lr [{r95['Q_lr'][0]:.3f}, {r95['Q_lr'][1]:.3f}]" in cl.stdout
+        if clip != "clip279":  # the clinic calls clip373 and clip365 healthy
+            assert max(p for k, p in probs.items() if k != "healthy") <= 0.8, (clip, probs)
+
+
+def test_a_clip_that_cannot_separate_the_classes_says_so(chained):
+    """Where the posterior's class probabilities hold little information
+    (`separates_classes` false), tune's summary says the clip cannot separate the classes
+    and the probabilities stay near the population's base rates (none above 0.6)."""
+    said = 0
+    for clip, (tu, rep, _) in chained.items():
+        post = rep["posterior"]
+        if post["separates_classes"] is False:
+            said += 1
+            assert "cannot separate the classes" in tu.stdout, (clip, tu.stdout)
+            assert max(post["class_probabilities"].values()) < 0.6
+    assert said >= 1  # clip279 and clip373 at least (class information 0.03 and below)
+
+
+def test_a_clip_of_less_than_one_cycle_is_answered_by_the_posterior_alone(chained):
+    """clip365 holds 0.37 cycles: no model f0 to fit, so no tuned set (no params.toml), but
+    the clip posterior reads the clip's shape and answers; report.json says why no fit was
+    made, and classify --tuned reads its region as for any tune folder."""
+    tu, rep, cl = chained["clip365"]
+    assert "no fit (rows 1-30: the total glottal gap holds fewer than 1 cycles" in tu.stdout
+    assert "fewer than 1 cycles" in rep["fit"]["skipped"] and "stages" not in rep
+    assert "region at level 0.95" in cl.stdout
 
 
 def test_a_glottis_open_throughout_is_extracted(analysed):
@@ -57,20 +128,20 @@ def test_one_cycle_clip_is_analysed_with_flags(analysed):
 
 
 def test_disagreeing_channels_are_flagged_the_others_kept(analysed):
-    """clip279 (muscle tension dysphonia, 320 Hz, 2.4 cycles): both ventral edges fit
-    65 Hz, 80 % from the gap: flagged and null; the medial and dorsal ones agree within 5 %
-    and are kept, and so is the medial left/right pair (within 5 % of each other)."""
+    """clip279 (muscle tension dysphonia, 322 Hz, 2.4 cycles): the left ventral edge fits
+    65 Hz, 80 % from the gap: flagged and null; the other five agree within 5 % and are
+    kept; the medial pair (335 and 315 Hz) is 6 % of the gap's f0 apart: flagged as such
+    (a left/right difference or a segmentation fault, which 2.4 cycles cannot tell apart)."""
     _, an, feats = analysed["clip279"]
     assert feats["f0_hz"] == pytest.approx(320, rel=0.03)
     agreement = feats["agreement"]
-    for side in ("left", "right"):
-        assert feats["channels"][f"{side}_ventral"]["f0_hz"] is None
-        assert agreement["channels"][f"{side}_ventral"]["status"] == "disagrees"
-        for seg in ("medial", "dorsal"):
-            f = feats["channels"][f"{side}_{seg}"]["f0_hz"]
-            assert f == pytest.approx(feats["f0_hz"], rel=0.05)
-    assert agreement["medial_left_right"]["agrees"]
-    assert sum(ln.startswith("flag: ") for ln in an.stdout.splitlines()) == 2
+    assert feats["channels"]["left_ventral"]["f0_hz"] is None
+    assert agreement["channels"]["left_ventral"]["status"] == "disagrees"
+    for name in ("left_medial", "left_dorsal", "right_ventral", "right_medial", "right_dorsal"):
+        assert feats["channels"][name]["f0_hz"] == pytest.approx(feats["f0_hz"], rel=0.05)
+    assert not agreement["medial_left_right"]["agrees"]
+    flags = [ln for ln in an.stdout.splitlines() if ln.startswith("flag: ")]
+    assert len(flags) == 2 and flags[1].startswith("flag: medial: left 334"), flags
 
 
 def test_a_gap_f0_no_edge_confirms_is_not_a_measurement(analysed):

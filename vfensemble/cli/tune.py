@@ -35,15 +35,17 @@ class Model(StrEnum):
     seven_mass = "seven-mass"
 
 
-def load_target(path: Path, cm_per_px: float | None):
+def load_target(path: Path, cm_per_px: float | None, min_cycles: float = 1.0):
     """The waveform in cm: px through `cm_per_px` (else the scale its sidecar states, as
-    `extract --cm-per-px/--glottal-length-cm` writes it), mm divided by 10."""
+    `extract --cm-per-px/--glottal-length-cm` writes it), mm divided by 10; refused
+    (WaveformError) when its total glottal gap holds fewer than `min_cycles` cycles."""
     from ..analysis.f0 import require_cycles
     from ..errors import SpecError
     from ..waveform import read_waveform
 
     wf = read_waveform(path)
-    require_cycles(wf, 1.0)  # BAGLS clips hold 1.5-3 cycles: accept a clip of at least one
+    if min_cycles > 0:  # BAGLS clips hold 1.5-3 cycles: the fit needs a clip of at least one
+        require_cycles(wf, min_cycles)
     if wf.units == "px":
         calibration = wf.meta.get("calibration")
         stated = calibration.get("cm_per_px") if isinstance(calibration, dict) else None
@@ -169,7 +171,18 @@ def tune(
                                                            level)
         if data_start is None:
             data_start = not no_region and method.value != "thesis"
-        target = load_target(waveform, cm_per_px)
+        from ..errors import WaveformError
+
+        try:
+            target = load_target(waveform, cm_per_px)
+        except WaveformError as exc:
+            # Less than a cycle: nothing to fit a model's f0 to, but the posterior reads the
+            # clip's shape; where it answers (and its check passes), it alone is the result.
+            if region is None or region_method is RegionMethod.profile:
+                raise
+            posterior_only(load_target(waveform, cm_per_px, min_cycles=0.0), str(exc),
+                           default_out(out, "tune", waveform.stem), seed)
+            return
         spec = TuneSpec(method=method.value, tol=Tolerances(tol_f, tol_h, tol_a),
                         budget=budget, seed=seed, dt_ms=dt, data_start=data_start,
                         starts=starts, time_weight=time_weight,
@@ -193,6 +206,44 @@ def tune(
                         and region_method is RegionMethod.posterior):
                     spec = replace(spec, region=None)  # the posterior answers
             run(target, ps, spec, stage, shown=final, answer=answer)
+
+
+def posterior_only(target, why: str, final: Path, seed: int) -> None:
+    """tune's answer for a waveform too short to fit (`why`: the refusal of
+    `load_target`): the posterior of the plane alone, in report.json (`posterior`, and
+    `fit` saying why none was made), report.md and region.parquet (the draws: what
+    `classify --tuned` reads). No params.toml or tuning.rrd: there is no tuned set. Raises
+    WaveformError (`why`, and why the posterior cannot answer either) where the posterior
+    refuses the waveform or its predictive check fails."""
+    from ..errors import WaveformError
+    from ..io import staged_outputs, write_json_atomic, write_text_atomic
+    from ..kernels import init
+    from ..posterior.report import (
+        posterior_answer,
+        posterior_lines,
+        posterior_markdown,
+        write_samples,
+    )
+
+    with staged_outputs(final, OUTPUTS) as stage:
+        init("cpu", None)
+        post, block = posterior_answer(target, seed=seed)
+        if post is None or not block["predictive_check"].get("passed"):
+            reason = block.get("refused") or (
+                f"its predictive check fails (p = "
+                f"{block['predictive_check'].get('p_value', float('nan')):.3f})")
+            raise WaveformError(f"{why}; no fit, and the posterior cannot answer: {reason}")
+        rep = {"waveform": str(target.source), "short_clip": True, "posterior": block,
+               "fit": {"skipped": f"{why}: no model f0 to fit; the posterior of the plane "
+                                  "answers from the clip's shape alone"}}
+        write_json_atomic(stage / "report.json", rep)
+        write_samples(stage / "region.parquet", post)
+        write_text_atomic(stage / "report.md", f"# tune {target.source}\n\n"
+                          f"No fit: {rep['fit']['skipped']}.\n\n{posterior_markdown(block)}")
+    short = why.removeprefix(f"{target.source}: ")
+    echo("\n".join([f"{target.source}: no fit ({short}); the posterior answers",
+                     *posterior_lines(block),
+                     f"wrote {final}/report.json, report.md, region.parquet (posterior draws)"]))
 
 
 def write_params(out: Path, ps, info: dict | None = None, name: str = "params.toml") -> Path:

@@ -391,9 +391,12 @@ def _likelihood_difference(xp: Experiment, safe: np.ndarray,
     """x_e − x_m (G, n_w, C) of the likelihood (`score`): the experiment's first n_w
     samples against `aligned` (G, n_w, C), the model at its maximum-likelihood delay, or,
     without it, the cubic interpolation of `safe` (G, samples, C) at the delay found in it
-    (n_w shortened to samples − span − 4 where `safe` cannot reach every delay)."""
+    (n_w shortened to samples − span − 4 where `safe` cannot reach every delay, and the
+    delays to samples − 6 where it is shorter than a period and the window: a member as
+    short as a 30-frame clip, as the noise floor's noisy copies of it are)."""
     if aligned is None:
         n_w, span = likelihood_window(xp)
+        span = max(0, min(span, safe.shape[1] - 6))
         n_w = max(1, min(n_w, safe.shape[1] - span - 4))
         # Delays 1 ... span + 1: the cubic needs a model sample before the first position.
         tau = least_squares_delay(xp.exp[:n_w], safe, 1, span + 1)
