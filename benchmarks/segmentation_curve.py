@@ -97,9 +97,12 @@ def main() -> None:
                          "held-out frames, store it under `speed` in the JSON and stop")
     ap.add_argument("--plot", type=Path, default=None, help="draw the JSON's curve to this "
                     "PNG and stop (no scoring)")
+    ap.add_argument("--then", type=Path, default=None,
+                    help="with --plot: a curve JSON of a run that continued this one")
     args = ap.parse_args()
     if args.plot is not None:
-        plot(json.loads(args.json.read_text()), args.plot)
+        plot(json.loads(args.json.read_text()), args.plot,
+             json.loads(args.then.read_text()) if args.then else None)
         return
     cv2.setNumThreads(2)
     recordings = [read_recording_folder(f) for f in recording_folders(args.data)
@@ -141,31 +144,44 @@ def main() -> None:
         time.sleep(20)
 
 
-def plot(result: dict, path: Path) -> None:
-    """Held-out Dice and closed frames predicted empty against training minutes, with the
-    steps on a top axis (each run's curve in the JSON)."""
+def plot(result: dict, path: Path, then: dict | None = None) -> None:
+    """Held-out Dice, the worst recording and closed frames predicted empty against training
+    minutes and steps; `then`: a run continuing the first one from its end, drawn after it
+    (its step 0 is the first run's last checkpoint)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    curve = result["curve"]
+    curve = list(result["curve"])
+    n_first = len(curve)
+    if then is not None:
+        last = curve[-1]
+        curve += [r | {"minutes": last["minutes"] + r["minutes"], "step": last["step"] + r["step"]}
+                  for r in then["curve"] if r["step"] > 0]
     minutes = [r["minutes"] for r in curve]
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    ax.plot(minutes, [r["held_out_dice"] for r in curve], "o-", label="held-out Dice (open frames)")
-    ax.plot(minutes, [r["worst_recording_dice"] for r in curve], "s--",
-            label="worst held-out recording")
-    ax.plot(minutes, [r["closed_predicted_empty"] for r in curve], "^:",
-            label="closed frames predicted empty")
+    fig, ax = plt.subplots(figsize=(7.5, 3.8))
+    for key, style, label in (("held_out_dice", "o-", "held-out Dice (open frames)"),
+                              ("worst_recording_dice", "s--", "worst held-out recording"),
+                              ("closed_predicted_empty", "^:", "closed frames predicted empty")):
+        ax.plot(minutes, [r[key] for r in curve], style, label=label)
+    if then is not None:
+        ax.axvline(minutes[n_first - 1], color="grey", lw=0.8, ls="--")
+        ax.text(minutes[n_first - 1] + 0.3, 0.96, "second run", fontsize=8, color="grey")
+    chosen = (result.get("shipped_checkpoint") or {}).get("step")
+    for r in curve[:n_first]:
+        if r["step"] == chosen:
+            ax.annotate("shipped", (r["minutes"], r["held_out_dice"]), (r["minutes"] - 4, 0.70),
+                        fontsize=8, arrowprops={"arrowstyle": "->", "lw": 0.8})
     ax.axhline(0.85, color="grey", lw=0.8)
-    ax.text(minutes[-1], 0.853, "goal 0.85", ha="right", va="bottom", fontsize=8, color="grey")
+    ax.text(minutes[0], 0.853, "goal 0.85", ha="left", va="bottom", fontsize=8, color="grey")
     ax.set_xlabel("training minutes (1 thread, shared 2-core machine)")
     ax.set_ylabel("score on the 10 held-out recordings")
     ax.set_ylim(0.35, 1.0)
     top = ax.secondary_xaxis("top")
-    top.set_xticks(minutes[::2], [str(r["step"]) for r in curve][::2])
+    top.set_xticks(minutes[::2], [str(r["step"]) for r in curve][::2], fontsize=7)
     top.set_xlabel("steps (batch 8)")
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.35, 0.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
