@@ -80,14 +80,16 @@ def test_the_whole_chain_answers_with_the_clip_posterior(chained):
 
 def test_a_clip_that_cannot_separate_the_classes_says_so(chained):
     """Where the posterior's class probabilities hold little information
-    (`separates_classes` false), tune's summary says the clip cannot separate the classes
-    and the probabilities stay near the population's base rates (none above 0.6)."""
+    (`separates_classes` false), tune's summary and classify --tuned say the clip cannot
+    separate the classes, and the probabilities stay near the population's base rates
+    (none above 0.6)."""
     said = 0
-    for clip, (tu, rep, _) in chained.items():
+    for clip, (tu, rep, cl) in chained.items():
         post = rep["posterior"]
         if post["separates_classes"] is False:
             said += 1
             assert "cannot separate the classes" in tu.stdout, (clip, tu.stdout)
+            assert "cannot separate the classes" in cl.stdout, (clip, cl.stdout)
             assert max(post["class_probabilities"].values()) < 0.6
     assert said >= 1  # clip279 and clip373 at least (class information 0.03 and below)
 

@@ -54,6 +54,7 @@ def classify(
             docs = [{"input": r["folder"], "region": {k: r["region"][k] for k in
                                                      ("level", "Q_lr", "Q_ap", "pieces")},
                      "class_probabilities": r["class_probabilities"], "point": r["point"]}
+                    | ({"separation": r["separation"]} if r.get("separation") else {})
                     for r in regions]
             echo(json.dumps(docs[0] if len(docs) == 1 else docs, indent=2) if as_json
                  else format_tuned(docs))
@@ -182,6 +183,8 @@ def format_tuned(docs: list[dict]) -> str:
         lines.append(f"{d['input']}: region at level {r['level']:g}: Q_lr {iv(r['Q_lr'])}, "
                      f"Q_ap {iv(r['Q_ap'])} ({len(r['pieces'])} pieces)")
         lines.append("  " + ", ".join(f"{k} {v:.3f}" for k, v in probs))
+        if d.get("separation"):  # the posterior's word that 30 frames cannot tell
+            lines.append("  " + d["separation"])
     return "\n".join(lines)
 
 

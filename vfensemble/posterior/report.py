@@ -129,8 +129,9 @@ def read_posterior_folder(folder: Path, rep: dict[str, Any], points: Any,
                           option: str) -> dict[str, Any]:
     """A tune folder answered by the posterior (its report.json `rep`, its region.parquet
     `points`), in the form `tuning.region.read_tuned` returns a profile region: its 95 %
-    region (pieces as joint boxes), the posterior class probabilities, the densest draw as
-    the point, and the draws as `points` with `inside` (in the 95 % HDR)."""
+    region (pieces as joint boxes), the posterior class probabilities, the sentence that the
+    waveform cannot separate the classes where it cannot (`separation`, else None), the
+    densest draw as the point, and the draws as `points` with `inside` (in the 95 % HDR)."""
     from ..errors import SpecError
 
     block = rep["posterior"]
@@ -145,5 +146,7 @@ def read_posterior_folder(folder: Path, rep: dict[str, Any], points: Any,
               "method": block["method"]}
     return {"folder": str(folder), "waveform": rep.get("waveform", ""), "region": region,
             "class_probabilities": block["class_probabilities"],
+            "separation": (separation_text(block) if block.get("separates_classes") is False
+                           else None),
             "point": {"Q_lr": float(best["Q_lr"]), "Q_ap": float(best["Q_ap"]),
                       "source": "the densest posterior draw"}, "points": points}
