@@ -178,6 +178,8 @@ def main() -> None:
     ap.add_argument("--glottal-length-cm", type=float, default=1.5)
     ap.add_argument("--work", type=Path, default=Path("recordings/real_clips"))
     ap.add_argument("--jsonl", type=Path, default=Path("benchmarks/results/real_clips.jsonl"))
+    ap.add_argument("--redo", default="",
+                    help="comma-separated clips to run again; the other rows of --jsonl are kept")
     ap.add_argument("--table", action="store_true",
                     help="print the markdown table of the --jsonl file and stop")
     args = ap.parse_args()
@@ -186,6 +188,13 @@ def main() -> None:
                      if "summary" not in json.loads(ln)]))
         return
     videos = sorted(args.clips.glob("clip*.mp4"), key=lambda p: int(p.stem[4:]))
+    if args.redo:  # run these clips again, keep the other rows of --jsonl as they are
+        redo = set(args.redo.split(","))
+        kept = [json.loads(ln) for ln in args.jsonl.read_text().splitlines()]
+        kept = [r for r in kept if "summary" not in r and r["clip"] not in redo]
+        args.jsonl.with_suffix(".partial").write_text(
+            "".join(json.dumps(r) + "\n" for r in kept))
+        args.resume = True
     to_tune = ({v.stem for v in videos} if args.tune == "all"
                else {s for s in args.tune.split(",") if s})
     # Rows so far go to a .partial file as each clip ends, so that a stopped run resumes
@@ -207,6 +216,7 @@ def main() -> None:
             print(json.dumps({k: row.get(k) for k in ("clip", "diagnosis", "f0_gap_hz")}
                              | {c: row[c]["rc"] for c in ("extract", "analyze", "tune",
                                                           "classify") if c in row}), flush=True)
+    rows.sort(key=lambda r: int(r["clip"][4:]))
     tmp = args.jsonl.with_suffix(".tmp")
     with tmp.open("w") as f:
         for row in rows:

@@ -157,3 +157,19 @@ def test_a_gap_f0_no_edge_confirms_is_not_a_measurement(analysed):
     assert "no edge's own fit agrees with the glottal gap's" in feats["unavailable"]["f0_hz"]
     assert feats["cycles"] == 0 and feats["unavailable"]["cycle_metrics"]
     assert "f0 unavailable: no edge's own fit" in an.stdout
+
+
+def test_any_camera_rate_gets_an_integration_step_that_divides_its_frame_period():
+    """BAGLS clips are filmed at 3000-8000 frames/s; the default RK4 step (0.01 ms) divides
+    the frame period at 2000, 4000 and 5000 frames/s only, so tune takes the largest step
+    below it that does (a 3000 frames/s clip was refused: "dt_ms = 0.01 must divide the
+    output period")."""
+    from vfensemble.cli.tune import dividing_dt
+    from vfensemble.run.simulate import step_plan
+
+    for fs in (2000.0, 4000.0, 5000.0):
+        assert dividing_dt(fs) is None
+    for fs in (3000.0, 6000.0, 7000.0, 8000.0):
+        dt = dividing_dt(fs)
+        assert 0.009 < dt < 0.01
+        step_plan(7.5, dt, fs)  # raises where the step does not divide the period

@@ -43,7 +43,9 @@ def load_target(path: Path, cm_per_px: float | None, min_cycles: float = 1.0):
     from ..errors import SpecError
     from ..waveform import read_waveform
 
-    wf = read_waveform(path)
+    # A real clip's edge may be constant (held on the glottal axis by the segmentation): the
+    # fit weighs it as measured, the posterior refuses it (its features need every edge).
+    wf = read_waveform(path, constant_ok=True)
     if min_cycles > 0:  # BAGLS clips hold 1.5-3 cycles: the fit needs a clip of at least one
         require_cycles(wf, min_cycles)
     if wf.units == "px":
@@ -71,6 +73,19 @@ def load_target(path: Path, cm_per_px: float | None, min_cycles: float = 1.0):
         wf.units = "cm"
     wf.source = str(path)
     return wf
+
+
+def dividing_dt(fs_hz: float) -> float | None:
+    """The RK4 step (ms) for a waveform at `fs_hz`: None (the default, `DEFAULT_DT_MS`) where
+    it divides the frame period, else the largest step below it that does (3000 frames/s:
+    0.3333 ms / 34 = 0.0098 ms; 8000: 0.125 / 13), so that any camera's rate can be tuned."""
+    import math
+
+    period = 1000.0 / fs_hz
+    ratio = period / DEFAULT_DT_MS
+    if abs(ratio - round(ratio)) <= 1e-6 * ratio:
+        return None
+    return period / math.ceil(ratio)
 
 
 def start_set(model: str, start: str | None, subject: str | None):
@@ -175,6 +190,7 @@ def tune(
 
         try:
             target = load_target(waveform, cm_per_px)
+            dt = dt if dt is not None else dividing_dt(target.fs_hz)
         except WaveformError as exc:
             # Less than a cycle: nothing to fit a model's f0 to, but the posterior reads the
             # clip's shape; where it answers (and its check passes), it alone is the result.
