@@ -352,7 +352,9 @@ def score(xp: Experiment, model: np.ndarray, diverged: np.ndarray, keep_aligned:
     out.misfit_cm2[sel] = misfit[good]
     if res_vec is not None:
         out.residual[sel] = res_vec[good]
-        out.misfit_residual[sel] = mis_vec[good].reshape(good.sum(), -1)
+        # (n_t * c, not -1: no member may be scored, as on a clip of 3-4 cycles whose FFT
+        # line the models a little lower do not reach)
+        out.misfit_residual[sel] = mis_vec[good].reshape(int(good.sum()), n_t * c)
     out.delay_ms[idx] = al.delay_ms
     out.window[idx] = win
     out.misfit_window[sel] = n_w
