@@ -168,10 +168,10 @@ def plot(result: dict, path: Path, then: dict | None = None) -> None:
     if then is not None:
         ax.axvline(minutes[n_first - 1], color="grey", lw=0.8, ls="--")
         ax.text(minutes[n_first - 1] + 0.3, 0.96, "second run", fontsize=8, color="grey")
-    chosen = (result.get("shipped_checkpoint") or {}).get("step")
+    chosen = (result.get("candidate_checkpoint") or {}).get("step")
     for r in curve[:n_first]:
         if r["step"] == chosen:
-            ax.annotate("shipped", (r["minutes"], r["held_out_dice"]), (r["minutes"] - 4, 0.70),
+            ax.annotate("candidate", (r["minutes"], r["held_out_dice"]), (r["minutes"] - 4, 0.70),
                         fontsize=8, arrowprops={"arrowstyle": "->", "lw": 0.8})
     ax.axhline(0.85, color="grey", lw=0.8)
     ax.text(minutes[0], 0.853, "goal 0.85", ha="left", va="bottom", fontsize=8, color="grey")

@@ -30,8 +30,7 @@ from vfensemble.hsv.network import (
 # Beside the package, in the repository's datasets/ (frames with their licence note).
 SUBSET = Path(__file__).resolve().parent.parent / "datasets" / "bagls_subset"
 # Measured on the subset (benchmarks/results/segmentation.json has the whole split): mean
-# Dice 0.766, worst recording 0.612 (recording 55), closed frames predicted empty 6 of 8
-# (the weights before 2026-12-24: 0.755, 0.610, 6 of 8).
+# Dice 0.755, worst recording 0.610 (recording 55), closed frames predicted empty 6 of 8.
 # These floors guard against regressions with a margin; the goal is 0.85.
 MIN_MEAN_DICE = 0.70
 MIN_RECORDING_DICE = 0.5

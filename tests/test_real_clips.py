@@ -130,20 +130,20 @@ def test_one_cycle_clip_is_analysed_with_flags(analysed):
 
 
 def test_disagreeing_channels_are_flagged_the_others_kept(analysed):
-    """clip279 (muscle tension dysphonia, 322 Hz, 2.4 cycles): the left ventral edge fits
-    65 Hz, 80 % from the gap: flagged and null; the other five agree within 5 % and are
-    kept; the medial pair (335 and 315 Hz) is 6 % of the gap's f0 apart: flagged as such
-    (a left/right difference or a segmentation fault, which 2.4 cycles cannot tell apart)."""
+    """clip279 (muscle tension dysphonia, 320 Hz, 2.4 cycles): both ventral edges fit
+    65 Hz, 80 % from the gap: flagged and null; the medial and dorsal ones agree within 5 %
+    and are kept, and so is the medial left/right pair (within 5 % of each other)."""
     _, an, feats = analysed["clip279"]
     assert feats["f0_hz"] == pytest.approx(320, rel=0.03)
     agreement = feats["agreement"]
-    assert feats["channels"]["left_ventral"]["f0_hz"] is None
-    assert agreement["channels"]["left_ventral"]["status"] == "disagrees"
-    for name in ("left_medial", "left_dorsal", "right_ventral", "right_medial", "right_dorsal"):
-        assert feats["channels"][name]["f0_hz"] == pytest.approx(feats["f0_hz"], rel=0.05)
-    assert not agreement["medial_left_right"]["agrees"]
-    flags = [ln for ln in an.stdout.splitlines() if ln.startswith("flag: ")]
-    assert len(flags) == 2 and flags[1].startswith("flag: medial: left 334"), flags
+    for side in ("left", "right"):
+        assert feats["channels"][f"{side}_ventral"]["f0_hz"] is None
+        assert agreement["channels"][f"{side}_ventral"]["status"] == "disagrees"
+        for seg in ("medial", "dorsal"):
+            f = feats["channels"][f"{side}_{seg}"]["f0_hz"]
+            assert f == pytest.approx(feats["f0_hz"], rel=0.05)
+    assert agreement["medial_left_right"]["agrees"]
+    assert sum(ln.startswith("flag: ") for ln in an.stdout.splitlines()) == 2
 
 
 def test_a_gap_f0_no_edge_confirms_is_not_a_measurement(analysed):
