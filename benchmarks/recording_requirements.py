@@ -109,12 +109,15 @@ def figure(rows: list[dict], path: Path) -> None:
 
 
 def markdown(res: dict) -> str:
+    thr = res["settings"][0].get("cannot_separate_threshold", res["settings"][0].get(
+        "separation_min", 0.0))
     head = ("| setting | varied | 95 % width Q_lr | 95 % width Q_ap | top class right | "
-            "Brier (base rates) | cannot separate | coverage 50/80/95 % |\n"
+            f"Brier (base rates) | class information below {thr:g} | coverage 50/80/95 % |\n"
             "|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in res["settings"]:
-        var = "baseline" if r["panel"] == "baseline" else f"{r['panel']} {r['x']:g} {r['unit']}"
+        var = ("baseline" if r["panel"] == "baseline"
+               else f"{r['panel']} {r['x']:g} {r['unit']}".strip())
         cov = "/".join(f"{100 * r['coverage'][k]:.1f}" for k in ("0.5", "0.8", "0.95"))
         lines.append(f"| {r['setting']} | {var} | {r['width_95']['Q_lr']:.3f} | "
                      f"{r['width_95']['Q_ap']:.3f} | {r['top_class_accuracy']:.3f} | "
@@ -141,6 +144,7 @@ def main() -> None:
     if args.markdown:
         print(markdown(json.loads(args.json.read_text())))
         return
+    common = float(load_estimator("clip30").meta["separation_min"])
     rows = []
     for name in RECORDING:
         t0 = time.perf_counter()
@@ -164,8 +168,12 @@ def main() -> None:
                "brier_base_rates": cal["classes"]["brier_base_rates"],
                "mean_p_true": cal["classes"]["mean_p_true"],
                "separation_min": est.meta.get("separation_min", 0.0),
-               "cannot_separate_fraction": float(
+               "cannot_separate_fraction_own_rule": float(
                    (info < est.meta.get("separation_min", 0.0)).mean()),
+               # One threshold for every setting (the shipped clip30's), so that the
+               # column compares recordings, not the rule's noise per setting.
+               "cannot_separate_fraction": float((info < common).mean()),
+               "cannot_separate_threshold": common,
                "healthy_false_alarm_rate": cal["healthy_false_alarm_rate"],
                "wall_s": time.perf_counter() - t0}
         rows.append(row)

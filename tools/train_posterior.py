@@ -97,7 +97,10 @@ def main() -> None:
     t = np.log(q - 1.0 + EPS)
     val = (ids % 20) == 0
     mean = np.nanmean(x[~val], axis=0)
-    std = np.nanstd(x[~val], axis=0) + 1e-9
+    std = np.nanstd(x[~val], axis=0)
+    # A constant feature (the frame rate of a one-rate setting) stays 0 after
+    # standardization: a floor of 1e-9 would blow up its float32 rounding at inference.
+    std = np.where(std > 1e-6 * (1.0 + np.abs(mean)), std, 1.0)
     z = np.clip(np.nan_to_num((x - mean) / std, nan=0.0), -8.0, 8.0)
     xt = torch.tensor(z[~val], dtype=torch.float32)
     yt = torch.tensor(t[~val], dtype=torch.float32)
