@@ -70,7 +70,12 @@ def test_camera_at_samples_exactly_on_whole_steps_and_interpolates_between():
 def test_the_estimator_is_chosen_from_the_frame_rate_and_length():
     from vfensemble.posterior.api import select_estimator
 
-    assert select_estimator(4000.0, 30).meta["name"] == "clip30"
+    clip = select_estimator(4000.0, 30)
+    assert clip.meta["name"] == "clip30"
+    # It reads the clip features, 30 frames, over the rate range it was trained on.
+    assert clip.meta["features"] == list(feature_names("clip"))
+    assert clip.meta["frames"] == 30 and clip.meta["frame_rate_hz"] == [3000.0, 8000.0]
+    assert 0.0 < clip.meta["separation_min"] < 1.0
     assert select_estimator(3000.0, 64).meta["name"] == "clip30"
     assert select_estimator(2000.0, 512).meta["name"] == "population"
     msg = (r"frame rate 10000 Hz, 30 frames \(3 ms\); the posterior estimators support "
