@@ -141,13 +141,16 @@ def data_driven_start(target: Waveform, base: ParameterSet, tracker: Tracker,
         for fo in range(2):
             d[:, fo, :, :] += shift[:, None, fo * nseg:(fo + 1) * nseg] * alive[:, None, None]
         # Per-fold amplitude: σ^α ∝ model/experiment peak-to-peak.
+        # Over the edges that move (a real clip's edge may be held constant on the axis, whose
+        # log peak-to-peak is -inf); np.where, not a product: inf × 0 is NaN.
         for fo in range(2):
             sl = slice(fo * nseg, (fo + 1) * nseg)
-            ratio = (np.log(np.maximum(mod.ptp_cm[:, sl], 1e-6)).mean(axis=1)
-                     - np.log(exp.ptp_cm[:, sl]).mean(axis=1))
-            log_sigma[:, fo] += GAIN_SIGMA * ratio * alive
+            mv = exp.ptp_cm[0, sl] > 0
+            ratio = (np.log(np.maximum(mod.ptp_cm[:, sl][:, mv], 1e-6)).mean(axis=1)
+                     - np.log(exp.ptp_cm[0, sl][mv]).mean()) if mv.any() else 0.0
+            log_sigma[:, fo] += np.where(alive, GAIN_SIGMA * ratio, 0.0)
         # Common frequency: f0 ∝ 1/ρ.
-        log_rho += GAIN_RHO * np.log(mod.f0_hz / exp.f0_hz[0]) * alive
+        log_rho += np.where(alive, GAIN_RHO * np.log(mod.f0_hz / exp.f0_hz[0]), 0.0)
         log_sigma = np.clip(log_sigma, np.log(0.3), np.log(3.0))
         log_rho = np.clip(log_rho, np.log(0.3), np.log(3.0))
     best = obj.best_set if obj.best_set is not None else base
