@@ -10,6 +10,12 @@ budget, results dropped) for the same number of RK4 steps per member:
 - `1e5`: 10^5 members of the same family (`benchmarks/specs/default_1e5.toml`), a plain
   sweep in this process; bench of 10^5 members before it, a shorter bench probe after it
   (the load drifts on a shared machine);
+- `launch`: bench's members (4096, 100 ms) in kernel launches of 256, 1024 and 4096
+  members, interleaved `--repeats` times: what one launch per shard costs;
+- `paired`: the main job's sweep shard by shard against the bare kernel on the same
+  shards (`python -m vfensemble.sweep.bench`: each shard integrated bare, then run as the
+  sweep runs it, alternating), the comparison least disturbed by a load that changes
+  within seconds;
 - `1e6`: 10^6 members (`benchmarks/specs/default_1e6.toml`) on a Dask LocalCluster of
   `--workers` processes, 1 thread each, each worker's memory limited (`--memory-limit`);
   bench probes before and after it, the peak RSS of this process and of every worker.
@@ -47,6 +53,8 @@ from vfensemble.sweep.spec import SweepSpec
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = {"default": ROOT / "vfensemble/data/sweeps/default.toml",
+         "launch": ROOT / "vfensemble/data/sweeps/default.toml",
+         "paired": ROOT / "vfensemble/data/sweeps/default.toml",
          "1e5": ROOT / "benchmarks/specs/default_1e5.toml",
          "1e6": ROOT / "benchmarks/specs/default_1e6.toml"}
 
@@ -109,6 +117,31 @@ def case_default(spec: SweepSpec, work: Path, repeats: int) -> dict[str, Any]:
             "ratio_range": [min(ratios), max(ratios)]}
 
 
+def case_launch(repeats: int, members: int = 4096, duration_ms: float = 100.0
+                ) -> dict[str, Any]:
+    from vfensemble.run.bench import bench_ensemble
+    from vfensemble.run.simulate import iter_chunks
+
+    ens = bench_ensemble(members)
+    sizes = (256, 1024, 4096)
+    secs: dict[int, list[float]] = {n: [] for n in sizes}
+    loads = [load()]
+    for _ in range(repeats):
+        for n in sizes:
+            t0 = time.perf_counter()
+            for _ in iter_chunks(ens, duration_ms=duration_ms, fs_hz=2000.0, chunk_members=n,
+                                 progress=False):
+                pass
+            secs[n].append(time.perf_counter() - t0)
+        loads.append(load())
+    med = {n: statistics.median(v) for n, v in secs.items()}
+    print("launch: median s " + ", ".join(f"{n}: {v:.2f}" for n, v in med.items()), flush=True)
+    return {"members": members, "duration_ms": duration_ms,
+            "seconds": {str(n): v for n, v in secs.items()},
+            "median_s": {str(n): v for n, v in med.items()},
+            "relative_to_4096": {str(n): med[n] / med[4096] for n in sizes}, "load": loads}
+
+
 def case_large(spec: SweepSpec, work: Path, probe: int, first: int,
                **kw: Any) -> dict[str, Any]:
     """Bench of `first` members, the sweep, a bench probe of `probe` members."""
@@ -155,6 +188,18 @@ def main() -> None:
                 "steps_per_member": steps(spec), "shard_members": spec.shard_members}
         if c == "default":
             info |= case_default(spec, work, a.repeats)
+        elif c == "launch":
+            info = case_launch(a.repeats)
+        elif c == "paired":
+            from vfensemble.sweep.bench import compare
+
+            before = load()
+            info |= compare(spec, work / "paired")
+            info["ratio"] = info["bare_kernel_s"] / info["sweep_s"]
+            info["load"] = [before, load()]
+            shutil.rmtree(work / "paired", ignore_errors=True)
+            print(f"paired: sweep / bare kernel {info['ratio']:.3f} (load {info['load']})",
+                  flush=True)
         elif c == "1e5":
             info |= case_large(spec, work, a.probe_members, spec.members)
         else:

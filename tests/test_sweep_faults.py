@@ -269,10 +269,11 @@ def test_a_new_sweep_failing_before_its_first_shard_leaves_nothing(reference, tm
     from vfensemble.errors import SpecError
     from vfensemble.sweep import run as sweep_run
 
-    def broken(spec, index, threads=None):
-        raise SpecError(f"{spec.source}: shard {index}: a bound broken by the axes together")
+    def broken(spec, indices, threads=None):  # the local path runs shards in groups
+        raise SpecError(f"{spec.source}: shard {indices[0]}: a bound broken by the axes "
+                        f"together")
 
-    monkeypatch.setattr(sweep_run, "run_shard", broken)
+    monkeypatch.setattr(sweep_run, "run_shards", broken)
     spec, _, _ = reference
     res = run("sweep", spec, "--out", tmp_path / "new")
     assert res.exit_code == 2 and "shard 0: a bound broken" in res.stderr, res.output

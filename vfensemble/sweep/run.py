@@ -129,50 +129,105 @@ def _main_harmonic(tail: np.ndarray, sustained: np.ndarray, fs_hz: float
                    ) -> tuple[np.ndarray, np.ndarray]:
     """First-harmonic frequency (Hz) and amplitude (cm) of each member's largest channel
     (`analysis.first_harmonics` of the tail (M, samples, 2n)), NaN where the member does
-    not sustain: only those are transformed (on a damped sweep, a small minority)."""
-    from ..analysis.spectra import interpolated_fft
+    not sustain: only those are transformed (on a damped sweep, a small minority), each
+    exactly as `first_harmonics` of the whole tail gives it."""
+    from ..analysis.regimes import first_harmonics
 
     f0_main = np.full(len(tail), np.nan)
     a_main = np.full(len(tail), np.nan)
     idx = np.flatnonzero(sustained)
     if idx.size:
-        x = np.ascontiguousarray(np.moveaxis(tail[idx], 1, 2))  # (members, channels, samples)
-        h = interpolated_fft(np.where(np.isfinite(x), x, 0.0), fs_hz, axis=-1)
-        a_safe = np.where(np.isfinite(h.a0), h.a0, -np.inf)
+        x = tail[idx]
+        f0, a0 = first_harmonics(np.where(np.isfinite(x), x, 0.0), fs_hz)
+        a_safe = np.where(np.isfinite(a0), a0, -np.inf)
         main = np.argmax(a_safe, axis=1)  # the largest channel carries the member's f0
         rows = np.arange(idx.size)
-        f0_main[idx], a_main[idx] = h.f0_hz[rows, main], h.a0[rows, main]
+        f0_main[idx], a_main[idx] = f0[rows, main], a0[rows, main]
     return f0_main, a_main
 
 
 def run_shard(spec: SweepSpec, index: int, threads: int | None = None) -> ShardResult:
     """Simulate and analyze shard `index` (one kernel launch). Initializes Taichi once per
     process, so a Dask worker pays the start-up on its first shard only."""
+    [res] = run_shards(spec, [index], threads)
+    return res
+
+
+def run_shards(spec: SweepSpec, indices: list[int], threads: int | None = None
+               ) -> Iterator[ShardResult]:
+    """Simulate shards `indices` in one kernel launch, then analyze them one by one
+    (yielded in that order, each as `run_shard` gives it: a member's trajectory does not
+    depend on the members beside it in a launch, bitwise). Each result's `kernel_s` is
+    its members' share of the launch."""
     from ..kernels import init, initialized
+    from ..model.ensemble import Ensemble
     from ..run.simulate import iter_chunks
 
     if initialized() is None:
         init("cpu", threads)
     keep_freed_memory()  # the shard's temporaries reuse memory instead of faulting it in
-    ens, points, ids = shard_members(spec, index)
+    parts = [shard_members(spec, i) for i in indices]
+    ens = parts[0][0] if len(parts) == 1 else Ensemble(
+        np.concatenate([e.values for e, _, _ in parts]), parts[0][0].n, parts[0][0].body,
+        parts[0][0].aero, [name for e, _, _ in parts for name in e.names], validate=False)
     prior = spec.load_prior() if spec.sampling == "prior" else None
     over = prior.camera.oversample if prior is not None else 1
     t0 = time.perf_counter()
     [(_, res)] = list(iter_chunks(ens, duration_ms=spec.duration_ms, dt_ms=spec.dt_ms,
-                                  fs_hz=spec.fs_hz * over, chunk_members=len(ens)))
-    t1 = time.perf_counter()
-    # One thread: the launch holds the GIL (no overlap with the next one in this process),
-    # and splitting the members over two threads measured slower under load (24.7 ms
-    # against 20.0 ms a shard), where the kernel's cores are shared anyway.
-    table = analyze_shard(spec, ens, points, ids, res.edges[:, ::over], res.diverged)
-    if prior is not None:
-        table = _observe(spec, prior, index, points, res.edges, table)
-    t2 = time.perf_counter()
-    return ShardResult(index, table, t1 - t0, t2 - t1, _peak_rss_mb(),
-                       f"{os.uname().nodename}:{os.getpid()}")
+                                  fs_hz=spec.fs_hz * over, chunk_members=len(ens),
+                                  progress=False))
+    kernel_s = time.perf_counter() - t0
+    start = 0
+    for index, (sub, points, ids) in zip(indices, parts, strict=True):
+        sel = slice(start, start + len(ids))
+        start = sel.stop
+        t1 = time.perf_counter()
+        # One thread: the launch holds the GIL (no overlap with the next one in this
+        # process), and splitting the members over two threads measured slower under load
+        # (24.7 ms against 20.0 ms a shard), where the kernel's cores are shared anyway.
+        table = analyze_shard(spec, sub, points, ids, res.edges[sel, ::over],
+                              res.diverged[sel])
+        if prior is not None:
+            table = _observe(spec, prior, index, points, res.edges[sel], table)
+        yield ShardResult(index, table, kernel_s * len(ids) / len(ens),
+                          time.perf_counter() - t1, _peak_rss_mb(),
+                          f"{os.uname().nodename}:{os.getpid()}")
+
+
+LAUNCH_MEMBERS = 1024  # members per kernel launch on the local path (several shards)
+
+
+def launch_shards(spec: SweepSpec) -> int:
+    """Shards per kernel launch when they run here: as many as make `LAUNCH_MEMBERS`
+    members, within the memory budget; a prior sweep's one (its observation arrays are
+    the large ones). Why: on 2 cores shared with other work, 256-member launches ran 6 %
+    slower than 4096-member ones and 1024-member ones 13 % faster (medians of 3
+    interleaved, load 9): a launch of few blocks per thread cannot even out a thread the
+    OS preempts."""
+    from ..run.simulate import DEFAULT_BUDGET_MB, step_plan
+    from .spec import shard_bytes
+
+    if spec.sampling == "prior":
+        return 1
+    n_samples = step_plan(spec.duration_ms, spec.dt_ms, spec.fs_hz)[0]
+    n_tail = int(round(spec.tail_ms * spec.fs_hz / 1000.0))
+    n = shard_members(spec, 0)[0].n  # the model's size, as the members are built
+    one = shard_bytes(n, n_samples, n_tail, spec.shard_members)
+    fit = int(DEFAULT_BUDGET_MB * 1e6 // max(one, 1))
+    return max(1, min(LAUNCH_MEMBERS // spec.shard_members, fit))
 
 
 def _peak_rss_mb() -> float:
+    """This process's peak resident memory (MB): VmHWM, the peak of its own address space.
+    (Not getrusage's ru_maxrss: Linux carries it across exec, so a Dask worker spawned by a
+    process that once held 2.8 GB reported 2.8 GB from its first shard on.)"""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -414,7 +469,13 @@ def _executor(spec: SweepSpec, workers: int | None, scheduler: str | None,
     entry: an unreachable scheduler fails here, before anything is written."""
     check_parallel(workers, scheduler)
     if workers is None and scheduler is None:
-        yield lambda pending: (run_shard(spec, i, threads) for i in pending)
+        group = launch_shards(spec)
+
+        def local(pending: list[int]) -> Iterator[ShardResult]:
+            for k in range(0, len(pending), group):
+                yield from run_shards(spec, pending[k:k + group], threads)
+
+        yield local
         return
     import logging
 
