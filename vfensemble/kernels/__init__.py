@@ -25,6 +25,8 @@ from .body_cover import (
     build_looped,
     columns,
     constants,
+    default_lanes,
+    spread_for,
 )
 
 __all__ = ["LANES", "LANES_MAX_N", "UNROLL_MAX_N", "ChunkOutput", "StateLayout", "aero_names",
@@ -92,6 +94,9 @@ def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
         kernel = build(n, body, aero, shared, lanes)
         status = np.full(N, -1, dtype=np.int32)
         state = (C, Y)
+        W = default_lanes(n, (initialized() or ("cpu",))[0]) if lanes is None else int(lanes)
+    # the parallel loop's items: blocks of W lanes (W = 0: one member per iteration)
+    spread = spread_for(-(-N // W) if W else N)
     E = np.empty((rows, n_samples, 2 * n), dtype=real)
     X = np.empty((rows, n_samples, S), dtype=real) if want_states else np.empty((1, 1, 1), real)
     A = (np.empty((rows, n_samples, len(aero_names(n))), dtype=real) if want_aero
@@ -101,7 +106,8 @@ def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
         stop = min(n_steps, step + todo)
         t0 = time.perf_counter()
         kernel(*state, E, X, A, status, int(step), int(stop), int(stop == n_steps),
-               int(decim), float(dt_ms), float(bound_cm), int(want_states), int(want_aero))
+               int(decim), float(dt_ms), float(bound_cm), int(want_states), int(want_aero),
+               spread)
         elapsed = time.perf_counter() - t0
         if stop >= n_steps:
             break

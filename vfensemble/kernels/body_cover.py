@@ -149,6 +149,19 @@ def _pressure():
     return pressure
 
 
+# Taichi 1.7's CPU backend splits a parallel loop into tasks of 512 iterations, so a loop
+# of 512 items or fewer runs on one thread (measured: 500 lanes blocks, 1000 members, took
+# one core). Every kernel therefore loops over `items * spread` iterations and works on each
+# spread-th one: run_chunk picks spread so that about SPREAD_ITERATIONS iterations, some 16
+# tasks of ~1/16 of the items each, go to the thread pool (docs/performance.md).
+SPREAD_ITERATIONS = 8192
+
+
+def spread_for(items: int) -> int:
+    """Iterations per item of a kernel's parallel loop over `items` members or blocks."""
+    return max(1, -(-SPREAD_ITERATIONS // max(1, items)))
+
+
 # Members per block of the lanes kernel: one vector register of float64 lanes where the
 # vectorizer plans with 512-bit vectors (8), else 4 (256-bit AVX2; on 128-bit SSE2 two
 # 2-wide halves). Measured per target in docs/performance.md: 16 lanes ran no faster than 8.
@@ -350,7 +363,7 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
                   A: ti.types.ndarray(dtype=fp, ndim=3),
                   status: ti.types.ndarray(dtype=ti.i32, ndim=1),
                   step0: ti.i32, step1: ti.i32, last: ti.i32, decim: ti.i32, dt: fp,
-                  bound: fp, want_states: ti.i32, want_aero: ti.i32):
+                  bound: fp, want_states: ti.i32, want_aero: ti.i32, spread: ti.i32):
         """Advance every healthy member from step step0 to step1 (its state Y in place).
 
         C (N, constants), Y (N, S). Output sample s is the state after s·decim steps,
@@ -359,40 +372,42 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
         |x| <= bound (cm): that member stops there (Y keeps that state) and writes nothing
         more; the caller fills its later samples with NaN.
         """
-        for mbr in range(C.shape[0]):
-            if status[mbr] < 0:
-                y = ti.Vector.zero(fp, S)
-                for j in ti.static(range(S)):
-                    y[j] = Y[mbr, j]
-                n_out = E.shape[1]
-                half = 0.5 * dt
-                sixth = dt / 6.0
-                for step in range(step0, step1 + 1):
-                    if step % decim == 0 and (step < step1 or last != 0):
-                        s = step // decim
-                        if s < n_out:
-                            observe(C, mbr, y, E, mbr, s)
-                            if want_states != 0:
-                                for j in ti.static(range(S)):
-                                    X[mbr, s, j] = y[j]
-                            if want_aero != 0:
-                                record_aero(C, mbr, y, A, mbr, s)
-                    if step == step1:
-                        break
-                    k1 = rhs(C, mbr, y)
-                    k2 = rhs(C, mbr, y + half * k1)
-                    k3 = rhs(C, mbr, y + half * k2)
-                    k4 = rhs(C, mbr, y + dt * k3)
-                    y = y + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-                    ok = True
-                    for j in ti.static(range(V)):
-                        if not (ti.abs(y[j]) <= bound):  # also catches NaN
-                            ok = False
-                    if not ok:
-                        status[mbr] = step + 1
-                        break
-                for j in ti.static(range(S)):
-                    Y[mbr, j] = y[j]
+        for it in range(C.shape[0] * spread):  # see SPREAD_ITERATIONS
+            if it % spread == 0:
+                mbr = it // spread
+                if status[mbr] < 0:
+                    y = ti.Vector.zero(fp, S)
+                    for j in ti.static(range(S)):
+                        y[j] = Y[mbr, j]
+                    n_out = E.shape[1]
+                    half = 0.5 * dt
+                    sixth = dt / 6.0
+                    for step in range(step0, step1 + 1):
+                        if step % decim == 0 and (step < step1 or last != 0):
+                            s = step // decim
+                            if s < n_out:
+                                observe(C, mbr, y, E, mbr, s)
+                                if want_states != 0:
+                                    for j in ti.static(range(S)):
+                                        X[mbr, s, j] = y[j]
+                                if want_aero != 0:
+                                    record_aero(C, mbr, y, A, mbr, s)
+                        if step == step1:
+                            break
+                        k1 = rhs(C, mbr, y)
+                        k2 = rhs(C, mbr, y + half * k1)
+                        k3 = rhs(C, mbr, y + half * k2)
+                        k4 = rhs(C, mbr, y + dt * k3)
+                        y = y + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                        ok = True
+                        for j in ti.static(range(V)):
+                            if not (ti.abs(y[j]) <= bound):  # also catches NaN
+                                ok = False
+                        if not ok:
+                            status[mbr] = step + 1
+                            break
+                    for j in ti.static(range(S)):
+                        Y[mbr, j] = y[j]
 
     if not lanes:
         return integrate
@@ -408,7 +423,8 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
                         A: ti.types.ndarray(dtype=fp, ndim=3),
                         status: ti.types.ndarray(dtype=ti.i32, ndim=1),
                         step0: ti.i32, step1: ti.i32, last: ti.i32, decim: ti.i32,
-                        dt: fp, bound: fp, want_states: ti.i32, want_aero: ti.i32):
+                        dt: fp, bound: fp, want_states: ti.i32, want_aero: ti.i32,
+                        spread: ti.i32):
         """The contract of `integrate`, W members per block in SIMD lanes.
 
         Each block copies its members' constants and states into local (column, lane)
@@ -420,86 +436,88 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
         once and computes on from zeros, so it never feeds its blow-up on.
         """
         N = C.shape[0]
-        for blk in range((N + W - 1) // W):
-            Cl = ti.Matrix.zero(fp, NC, W)
-            Yl = ti.Matrix.zero(fp, S, W)
-            Kl = ti.Matrix.zero(fp, S, W)  # the last RK4 stage's slopes
-            Al = ti.Matrix.zero(fp, S, W)  # their weighted sum
-            alive = ti.Vector.zero(ti.i32, W)
-            bad = ti.Vector.zero(ti.i32, W)
-            n_alive = 0
-            for l in range(W):
-                mbr = ti.min(blk * W + l, N - 1)
-                for j in ti.static(range(NC)):
-                    if ti.static(shared and j not in per_member):
-                        Cl[j, l] = C[0, j]
-                    else:
-                        Cl[j, l] = C[mbr, j]
-                if blk * W + l < N and status[mbr] < 0:
-                    alive[l] = 1
-                    n_alive += 1
-                    for j in ti.static(range(S)):
-                        Yl[j, l] = Y[mbr, j]
-            n_out = E.shape[1]
-            half = 0.5 * dt
-            sixth = dt / 6.0
-            step = step0
-            while n_alive > 0:
-                if step % decim == 0 and (step < step1 or last != 0):
-                    s = step // decim
-                    if s < n_out:
-                        for l in range(W):
-                            if alive[l] != 0:
-                                mbr = blk * W + l
-                                y = ti.Vector([Yl[j, l] for j in ti.static(range(S))])
-                                c = ti.Vector([Cl[j, l] for j in ti.static(range(NC))])
-                                observe(c, l, y, E, mbr, s)
-                                if want_states != 0:
-                                    for j in ti.static(range(S)):
-                                        X[mbr, s, j] = y[j]
-                                if want_aero != 0:
-                                    record_aero(c, l, y, A, mbr, s)
-                if step == step1:
-                    break
-                for stage in range(4):  # classic RK4: k at y + h·(previous k)
-                    h = ti.select(stage == 0, 0.0, ti.select(stage == 3, dt, half))
-                    wk = ti.select(stage == 0 or stage == 3, 1.0, 2.0)
-                    keep = ti.select(stage == 0, 0.0, 1.0)
-                    for l in range(W):  # the loops LLVM vectorizes: keep them branch-free
-                        c = ti.Vector([Cl[j, l] for j in ti.static(range(NC))])
-                        yt = ti.Vector([Yl[j, l] + h * Kl[j, l] for j in ti.static(range(S))])
-                        k = rhs(c, l, yt)
-                        for j in ti.static(range(S)):
-                            Kl[j, l] = k[j]
-                            Al[j, l] = keep * Al[j, l] + wk * k[j]
-                n_bad = 0
+        for it in range((N + W - 1) // W * spread):  # see SPREAD_ITERATIONS
+            if it % spread == 0:
+                blk = it // spread
+                Cl = ti.Matrix.zero(fp, NC, W)
+                Yl = ti.Matrix.zero(fp, S, W)
+                Kl = ti.Matrix.zero(fp, S, W)  # the last RK4 stage's slopes
+                Al = ti.Matrix.zero(fp, S, W)  # their weighted sum
+                alive = ti.Vector.zero(ti.i32, W)
+                bad = ti.Vector.zero(ti.i32, W)
+                n_alive = 0
                 for l in range(W):
-                    y = ti.Vector([Yl[j, l] + sixth * Al[j, l] for j in ti.static(range(S))])
-                    b = 0
-                    for j in ti.static(range(V)):
-                        b |= ti.select(ti.abs(y[j]) <= bound, 0, 1)  # also catches NaN
-                    for j in ti.static(range(S)):
-                        Yl[j, l] = y[j]
-                    bad[l] = b & alive[l]
-                    n_bad += b  # a stopped lane that left the bound again is zeroed again
-                step += 1
-                if n_bad > 0:  # rare: stop the lanes that left the bound
+                    mbr = ti.min(blk * W + l, N - 1)
+                    for j in ti.static(range(NC)):
+                        if ti.static(shared and j not in per_member):
+                            Cl[j, l] = C[0, j]
+                        else:
+                            Cl[j, l] = C[mbr, j]
+                    if blk * W + l < N and status[mbr] < 0:
+                        alive[l] = 1
+                        n_alive += 1
+                        for j in ti.static(range(S)):
+                            Yl[j, l] = Y[mbr, j]
+                n_out = E.shape[1]
+                half = 0.5 * dt
+                sixth = dt / 6.0
+                step = step0
+                while n_alive > 0:
+                    if step % decim == 0 and (step < step1 or last != 0):
+                        s = step // decim
+                        if s < n_out:
+                            for l in range(W):
+                                if alive[l] != 0:
+                                    mbr = blk * W + l
+                                    y = ti.Vector([Yl[j, l] for j in ti.static(range(S))])
+                                    c = ti.Vector([Cl[j, l] for j in ti.static(range(NC))])
+                                    observe(c, l, y, E, mbr, s)
+                                    if want_states != 0:
+                                        for j in ti.static(range(S)):
+                                            X[mbr, s, j] = y[j]
+                                    if want_aero != 0:
+                                        record_aero(c, l, y, A, mbr, s)
+                    if step == step1:
+                        break
+                    for stage in range(4):  # classic RK4: k at y + h·(previous k)
+                        h = ti.select(stage == 0, 0.0, ti.select(stage == 3, dt, half))
+                        wk = ti.select(stage == 0 or stage == 3, 1.0, 2.0)
+                        keep = ti.select(stage == 0, 0.0, 1.0)
+                        for l in range(W):  # the loops LLVM vectorizes: keep them branch-free
+                            c = ti.Vector([Cl[j, l] for j in ti.static(range(NC))])
+                            yt = ti.Vector([Yl[j, l] + h * Kl[j, l] for j in ti.static(range(S))])
+                            k = rhs(c, l, yt)
+                            for j in ti.static(range(S)):
+                                Kl[j, l] = k[j]
+                                Al[j, l] = keep * Al[j, l] + wk * k[j]
+                    n_bad = 0
                     for l in range(W):
-                        if bad[l] != 0:
-                            status[blk * W + l] = step
-                            alive[l] = 0
-                            n_alive -= 1
-                            for j in ti.static(range(S)):
-                                Y[blk * W + l, j] = Yl[j, l]
-                        if alive[l] == 0:
-                            for j in ti.static(range(S)):
-                                Yl[j, l] = 0.0
-                                Kl[j, l] = 0.0
-                                Al[j, l] = 0.0
-            for l in range(W):
-                if alive[l] != 0:
-                    for j in ti.static(range(S)):
-                        Y[blk * W + l, j] = Yl[j, l]
+                        y = ti.Vector([Yl[j, l] + sixth * Al[j, l] for j in ti.static(range(S))])
+                        b = 0
+                        for j in ti.static(range(V)):
+                            b |= ti.select(ti.abs(y[j]) <= bound, 0, 1)  # also catches NaN
+                        for j in ti.static(range(S)):
+                            Yl[j, l] = y[j]
+                        bad[l] = b & alive[l]
+                        n_bad += b  # a stopped lane that left the bound again is zeroed again
+                    step += 1
+                    if n_bad > 0:  # rare: stop the lanes that left the bound
+                        for l in range(W):
+                            if bad[l] != 0:
+                                status[blk * W + l] = step
+                                alive[l] = 0
+                                n_alive -= 1
+                                for j in ti.static(range(S)):
+                                    Y[blk * W + l, j] = Yl[j, l]
+                            if alive[l] == 0:
+                                for j in ti.static(range(S)):
+                                    Yl[j, l] = 0.0
+                                    Kl[j, l] = 0.0
+                                    Al[j, l] = 0.0
+                for l in range(W):
+                    if alive[l] != 0:
+                        for j in ti.static(range(S)):
+                            Y[blk * W + l, j] = Yl[j, l]
 
     return integrate_lanes
 
@@ -653,7 +671,7 @@ def _build_looped(n: int, body: str, aero: str, shared: bool, lanes: int = 1):
                   A: ti.types.ndarray(dtype=fp, ndim=3),
                   status: ti.types.ndarray(dtype=ti.i32, ndim=2),
                   step0: ti.i32, step1: ti.i32, last: ti.i32, decim: ti.i32, dt: fp,
-                  bound: fp, want_states: ti.i32, want_aero: ti.i32):
+                  bound: fp, want_states: ti.i32, want_aero: ti.i32, spread: ti.i32):
         """Advance every block from step step0 to step1 (its state Y updated in place).
 
         C (blocks, constants, lanes), Y and F (blocks, S, lanes), status (blocks, lanes);
@@ -663,97 +681,100 @@ def _build_looped(n: int, body: str, aero: str, shared: bool, lanes: int = 1):
         non-finite or left |x| <= bound (cm): that state goes to F, the lane computes on
         from zeros (never on its blow-up) and its outputs are the caller's to overwrite.
         """
-        for blk in range(C.shape[0]):
-            y = ti.Matrix.zero(fp, S, W)
-            ys = ti.Matrix.zero(fp, S, W)
-            k4 = ti.Matrix.zero(fp, 4 * S, W)
-            g = ti.Matrix.zero(fp, 2 * n, W)
-            p = ti.Matrix.zero(fp, n, W)
-            fb = ti.Matrix.zero(fp, 2, W)
-            alive = ti.Vector.zero(ti.i32, W)
-            for r in range(S):
-                for l in ti.static(range(W)):
-                    y[r, l] = Y[blk, r, l]
-            n_alive = 0
-            for l in ti.static(range(W)):
-                alive[l] = ti.select(status[blk, l] < 0, 1, 0)
-                n_alive += alive[l]
-            n_out = E.shape[1]
-            half = 0.5 * dt
-            sixth = dt / 6.0
-            step = step0
-            while n_alive > 0:
-                if step % decim == 0 and (step < step1 or last != 0):
-                    s = step // decim
-                    if s < n_out:
-                        for i in range(n):
-                            e0 = ti.min(row(y, i) + cst(C, blk, "d", i),
-                                        row(y, n + i) + cst(C, blk, "d", n + i))
-                            e1 = ti.min(row(y, PF + i) + cst(C, blk, "d", 2 * n + i),
-                                        row(y, PF + n + i) + cst(C, blk, "d", 3 * n + i))
-                            contact = 0.5 * (e1 - e0)
-                            is_open = e0 + e1 > 0.0
-                            left = ti.select(is_open, -e0, contact)
-                            right = ti.select(is_open, e1, contact)
-                            for l in ti.static(range(W)):
-                                E[blk * W + l, s, i] = left[l]
-                                E[blk * W + l, s, n + i] = right[l]
-                        if want_states != 0:
-                            for j in range(S):
-                                for l in ti.static(range(W)):
-                                    X[blk * W + l, s, j] = y[j, l]
-                        if want_aero != 0:
-                            aero_state(C, blk, y, g, p)
-                            a_lo = ti.Vector.zero(fp, W)
-                            a_up = ti.Vector.zero(fp, W)
-                            a_min = ti.Vector.zero(fp, W)
-                            for i in range(n):
-                                L = cst(C, blk, "L", i)
-                                al = L * ti.max(row(g, i), 0.0)
-                                au = L * ti.max(row(g, n + i), 0.0)
-                                pi = row(p, i)
-                                for l in ti.static(range(W)):
-                                    A[blk * W + l, s, 2 + i] = al[l]
-                                    A[blk * W + l, s, 2 + n + i] = au[l]
-                                    A[blk * W + l, s, 2 + 2 * n + i] = pi[l]
-                                a_lo += al
-                                a_up += au
-                                a_min += ti.min(al, au)
-                            if ti.static(not seg_aero):
-                                a_min = ti.min(a_lo, a_up)
-                            flow = a_min * ti.sqrt(2.0 * cst(C, blk, "Ps", 0) / RHO_AIR)  # eq. 2.14
-                            for l in ti.static(range(W)):
-                                A[blk * W + l, s, 0] = a_lo[l]
-                                A[blk * W + l, s, 1] = a_up[l]
-                                A[blk * W + l, s, n_aero - 1] = flow[l]
-                if step == step1:
-                    break
-                for stage in range(4):  # classic RK4: k_stage at y + c_stage·dt·k_(stage-1)
-                    h = ti.select(stage == 0, 0.0, ti.select(stage == 3, dt, half))
-                    prev = ti.max(stage - 1, 0) * S
-                    for r in range(S):
-                        put(ys, r, row(y, r) + h * row(k4, prev + r))
-                    rhs(C, blk, ys, k4, stage * S, g, p, fb)
-                bad = ti.Vector.zero(ti.i32, W)
+        for it in range(C.shape[0] * spread):  # see SPREAD_ITERATIONS
+            if it % spread == 0:
+                blk = it // spread
+                y = ti.Matrix.zero(fp, S, W)
+                ys = ti.Matrix.zero(fp, S, W)
+                k4 = ti.Matrix.zero(fp, 4 * S, W)
+                g = ti.Matrix.zero(fp, 2 * n, W)
+                p = ti.Matrix.zero(fp, n, W)
+                fb = ti.Matrix.zero(fp, 2, W)
+                alive = ti.Vector.zero(ti.i32, W)
                 for r in range(S):
-                    bad |= advance(y, k4, r, sixth, bound)
-                step += 1
-                n_bad = 0
-                for l in ti.static(range(W)):
-                    n_bad += bad[l] & alive[l]
-                if n_bad > 0:  # rare: stop the lanes that left the bound
                     for l in ti.static(range(W)):
-                        if bad[l] & alive[l]:
-                            status[blk, l] = step
-                            alive[l] = 0
-                            n_alive -= 1
-                            for r in range(S):
-                                F[blk, r, l] = y[r, l]
-                        if alive[l] == 0:
-                            for r in range(S):
-                                y[r, l] = 0.0
-            for r in range(S):
+                        y[r, l] = Y[blk, r, l]
+                n_alive = 0
                 for l in ti.static(range(W)):
-                    Y[blk, r, l] = y[r, l]
+                    alive[l] = ti.select(status[blk, l] < 0, 1, 0)
+                    n_alive += alive[l]
+                n_out = E.shape[1]
+                half = 0.5 * dt
+                sixth = dt / 6.0
+                step = step0
+                while n_alive > 0:
+                    if step % decim == 0 and (step < step1 or last != 0):
+                        s = step // decim
+                        if s < n_out:
+                            for i in range(n):
+                                e0 = ti.min(row(y, i) + cst(C, blk, "d", i),
+                                            row(y, n + i) + cst(C, blk, "d", n + i))
+                                e1 = ti.min(row(y, PF + i) + cst(C, blk, "d", 2 * n + i),
+                                            row(y, PF + n + i) + cst(C, blk, "d", 3 * n + i))
+                                contact = 0.5 * (e1 - e0)
+                                is_open = e0 + e1 > 0.0
+                                left = ti.select(is_open, -e0, contact)
+                                right = ti.select(is_open, e1, contact)
+                                for l in ti.static(range(W)):
+                                    E[blk * W + l, s, i] = left[l]
+                                    E[blk * W + l, s, n + i] = right[l]
+                            if want_states != 0:
+                                for j in range(S):
+                                    for l in ti.static(range(W)):
+                                        X[blk * W + l, s, j] = y[j, l]
+                            if want_aero != 0:
+                                aero_state(C, blk, y, g, p)
+                                a_lo = ti.Vector.zero(fp, W)
+                                a_up = ti.Vector.zero(fp, W)
+                                a_min = ti.Vector.zero(fp, W)
+                                for i in range(n):
+                                    L = cst(C, blk, "L", i)
+                                    al = L * ti.max(row(g, i), 0.0)
+                                    au = L * ti.max(row(g, n + i), 0.0)
+                                    pi = row(p, i)
+                                    for l in ti.static(range(W)):
+                                        A[blk * W + l, s, 2 + i] = al[l]
+                                        A[blk * W + l, s, 2 + n + i] = au[l]
+                                        A[blk * W + l, s, 2 + 2 * n + i] = pi[l]
+                                    a_lo += al
+                                    a_up += au
+                                    a_min += ti.min(al, au)
+                                if ti.static(not seg_aero):
+                                    a_min = ti.min(a_lo, a_up)
+                                # eq. 2.14
+                                flow = a_min * ti.sqrt(2.0 * cst(C, blk, "Ps", 0) / RHO_AIR)
+                                for l in ti.static(range(W)):
+                                    A[blk * W + l, s, 0] = a_lo[l]
+                                    A[blk * W + l, s, 1] = a_up[l]
+                                    A[blk * W + l, s, n_aero - 1] = flow[l]
+                    if step == step1:
+                        break
+                    for stage in range(4):  # classic RK4: k_stage at y + c_stage·dt·k_(stage-1)
+                        h = ti.select(stage == 0, 0.0, ti.select(stage == 3, dt, half))
+                        prev = ti.max(stage - 1, 0) * S
+                        for r in range(S):
+                            put(ys, r, row(y, r) + h * row(k4, prev + r))
+                        rhs(C, blk, ys, k4, stage * S, g, p, fb)
+                    bad = ti.Vector.zero(ti.i32, W)
+                    for r in range(S):
+                        bad |= advance(y, k4, r, sixth, bound)
+                    step += 1
+                    n_bad = 0
+                    for l in ti.static(range(W)):
+                        n_bad += bad[l] & alive[l]
+                    if n_bad > 0:  # rare: stop the lanes that left the bound
+                        for l in ti.static(range(W)):
+                            if bad[l] & alive[l]:
+                                status[blk, l] = step
+                                alive[l] = 0
+                                n_alive -= 1
+                                for r in range(S):
+                                    F[blk, r, l] = y[r, l]
+                            if alive[l] == 0:
+                                for r in range(S):
+                                    y[r, l] = 0.0
+                for r in range(S):
+                    for l in ti.static(range(W)):
+                        Y[blk, r, l] = y[r, l]
 
     return integrate
