@@ -137,15 +137,16 @@ _SYM = np.dtype([("name", "<u4"), ("info", "u1"), ("other", "u1"), ("shndx", "<u
                  ("value", "<u8"), ("size", "<u8")])
 
 
-def _symbol(path: Path, symbol: bytes) -> tuple[int, int] | None:
-    """The value (offset in the file's image) and size in bytes of `symbol` in the ELF file's
-    .symtab, or None.
+def _symbols(path: Path, symbols: tuple[bytes, ...]) -> dict[bytes, tuple[int, int]]:
+    """The value (offset in the file's image) and size in bytes of each of `symbols` found
+    in the ELF file's .symtab (those not found are left out).
 
-    Taichi's library is about 90 MB with some 90,000 symbols: it is mapped, not read, and
-    its table searched as one array (a few ms on every start instead of 0.1 s)."""
+    Taichi's library is about 90 MB with some 90,000 symbols: it is mapped once, not read,
+    and its table searched as one array (a few ms on every start instead of 0.1 s)."""
+    found: dict[bytes, tuple[int, int]] = {}
     with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as data:
         if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:  # 64-bit little-endian
-            return None
+            return found
         (shoff,) = struct.unpack_from("<Q", data, 0x28)
         shentsize, shnum = struct.unpack_from("<HH", data, 0x3A)
         sections = [struct.unpack_from("<IIQQQQIIQQ", data, shoff + i * shentsize)
@@ -155,15 +156,16 @@ def _symbol(path: Path, symbol: bytes) -> tuple[int, int] | None:
                 continue
             str_off, str_size = sections[sh[6]][4], sections[sh[6]][5]
             names = np.frombuffer(data, _SYM, sh[5] // sh[9], sh[4])["name"].copy()
-            at = data.find(b"\0" + symbol + b"\0", str_off, str_off + str_size)
-            while at >= 0:  # the name's offset in the string table, as a symbol refers to it
-                hit = np.flatnonzero(names == at + 1 - str_off)
-                if hit.size:
-                    row = sh[4] + int(hit[0]) * sh[9]
-                    value, size = struct.unpack_from("<QQ", data, row + 8)
-                    return int(value), int(size)
-                at = data.find(b"\0" + symbol + b"\0", at + 1, str_off + str_size)
-    return None
+            for symbol in symbols:
+                at = data.find(b"\0" + symbol + b"\0", str_off, str_off + str_size)
+                while at >= 0 and symbol not in found:  # the name's offset, as symbols refer
+                    hit = np.flatnonzero(names == at + 1 - str_off)
+                    if hit.size:
+                        row = sh[4] + int(hit[0]) * sh[9]
+                        value, size = struct.unpack_from("<QQ", data, row + 8)
+                        found[symbol] = (int(value), int(size))
+                    at = data.find(b"\0" + symbol + b"\0", at + 1, str_off + str_size)
+    return found
 
 
 class _StringRef(ctypes.Structure):
@@ -228,10 +230,10 @@ def _contract_site(code: bytes) -> int:
     return sites[0] if len(sites) == 1 else -1
 
 
-def _enable_contraction(path: Path, base: int) -> None:
+def _enable_contraction(path: Path, base: int, found: tuple[int, int] | None) -> None:
     """Add `contract` to the fast-math flags Taichi's code generator puts on every
-    floating-point instruction, so that LLVM fuses a multiply and an add into one FMA."""
-    found = _symbol(path, FMF_SYMBOL)
+    floating-point instruction, so that LLVM fuses a multiply and an add into one FMA.
+    `found`: the (value, size) of FMF_SYMBOL in the library's symbol table, or None."""
     if found is None:
         raise OSError(f"{FMF_SYMBOL.decode()} not in the symbol table of {path}")
     value, size = found
@@ -288,17 +290,18 @@ def _decide(request: str, contract: bool) -> Target:
     level = host_level(flags)
     try:
         path = _library()
-        found = _symbol(path, SYMBOL)
-        if found is None:
+        found = _symbols(path, (SYMBOL, FMF_SYMBOL))
+        if SYMBOL not in found:
             raise OSError(f"{SYMBOL.decode()} not in the symbol table of {path}")
         base = _base_address(path)
-        address = base + found[0]
+        address = base + found[SYMBOL][0]
         ref = ctypes.CFUNCTYPE(_StringRef)(address)()
         llvm_name = ctypes.string_at(ref.data, ref.size).decode()
     except (OSError, ValueError) as exc:
         _warn(f"its name of this CPU is not readable: {exc}")
         return Target("", "", level)
-    fused = contract and "fma" in flags and _try_contraction(path, base)
+    fused = contract and "fma" in flags and _try_contraction(path, base,
+                                                              found.get(FMF_SYMBOL))
     name = choose(llvm_name, flags, request)
     if name is None or name == llvm_name:
         return Target(llvm_name, llvm_name, level, fused)
@@ -311,9 +314,9 @@ def _decide(request: str, contract: bool) -> Target:
     return Target(llvm_name, name, level, fused)
 
 
-def _try_contraction(path: Path, base: int) -> bool:
+def _try_contraction(path: Path, base: int, found: tuple[int, int] | None) -> bool:
     try:
-        _enable_contraction(path, base)
+        _enable_contraction(path, base, found)
     except OSError as exc:
         print(f"warning: Taichi's kernels run without fused multiply-add ({exc})",
               file=sys.stderr)
