@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .backend import init, initialized, np_real, precision
+from .backend import init, initialized, np_real
 from .body_cover import (
     LANES,
     LANES_MAX_N,
@@ -25,13 +25,12 @@ from .body_cover import (
     build_looped,
     columns,
     constants,
-    default_lanes,
+    lanes_for,
     spread_for,
 )
 
 __all__ = ["LANES", "LANES_MAX_N", "UNROLL_MAX_N", "ChunkOutput", "StateLayout", "aero_names",
-           "build", "build_looped", "columns", "constants", "init", "initialized", "precision",
-           "run_chunk"]
+           "build", "build_looped", "columns", "constants", "init", "initialized", "run_chunk"]
 
 SLICE_S = 0.5  # target wall time of one launch (s): no measurable loss (docs/performance.md)
 FIRST_SLICE_STEPS = 16  # the first launch is short: it measures the speed
@@ -91,10 +90,10 @@ def run_chunk(values: np.ndarray, n: int, body: str, aero: str, y0: np.ndarray,
         status = np.full((rows // W, W), -1, dtype=np.int32)
         state: tuple[np.ndarray, ...] = (C, Y, F)
     else:
-        kernel = build(n, body, aero, shared, lanes)
+        W = lanes_for(n, lanes)
+        kernel = build(n, body, aero, shared, W)
         status = np.full(N, -1, dtype=np.int32)
         state = (C, Y)
-        W = default_lanes(n, (initialized() or ("cpu",))[0]) if lanes is None else int(lanes)
     # the parallel loop's items: blocks of W lanes (W = 0: one member per iteration)
     spread = spread_for(-(-N // W) if W else N)
     E = np.empty((rows, n_samples, 2 * n), dtype=real)

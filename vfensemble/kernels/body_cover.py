@@ -191,9 +191,12 @@ def build(n: int, body: str, aero: str, shared: bool = False, lanes: int | None 
     masses and the body-cover stiffnesses read from member 0 instead of per member, as a
     plain C integrator with shared parameters does. Every form has the same contract.
     """
-    if lanes is None:
-        lanes = default_lanes(n, (initialized() or ("cpu",))[0])
-    return _build(n, body, aero, bool(shared), int(lanes))
+    return _build(n, body, aero, bool(shared), lanes_for(n, lanes))
+
+
+def lanes_for(n: int, lanes: int | None) -> int:
+    """`lanes`, or where None the `default_lanes` of n on the initialised arch."""
+    return default_lanes(n, (initialized() or ("cpu",))[0]) if lanes is None else int(lanes)
 
 
 @cache
