@@ -117,8 +117,15 @@ def answered_by(rep: dict) -> dict:
     if reg:
         out["profile_region"] = {k: reg.get(k) for k in ("Q_lr", "Q_ap")} | {
             "pieces": len(reg.get("pieces") or [])}
-    out["answered_by"] = ("profile region" if reg and (not r95 or not (
-        post.get("predictive_check") or {}).get("passed")) else "posterior" if r95 else None)
+    if post.get("method") == "prior":  # the plane cannot be read: the population answers
+        out["posterior_unreadable"] = post.get("unreadable")
+    if (rep.get("profile_region") or {}).get("unavailable"):
+        out["profile_region_unavailable"] = rep["profile_region"]["unavailable"]
+    out["answered_by"] = (
+        "prior (plane cannot be read)" if post.get("method") == "prior" else
+        "profile region" if reg and (not r95 or not (
+            post.get("predictive_check") or {}).get("passed")) else
+        "posterior" if r95 else None)
     return out
 
 
@@ -157,6 +164,8 @@ def summary(rows: list[dict]) -> dict:
                               if r.get("tune", {}).get("posterior_separates_classes")],
         "cannot_separate": sum(r.get("tune", {}).get("posterior_separates_classes") is False
                                for r in rows),
+        "plane_unreadable": [r["clip"] for r in rows
+                             if r.get("tune", {}).get("posterior_unreadable")],
         "largest_class_healthy_clips": dict(Counter(
             max(r["classify"]["probabilities"].items(), key=lambda kv: kv[1])[0]
             for r in healthy_tuned)),
@@ -250,6 +259,14 @@ def table(rows: list[dict]) -> str:
             sep = "" if t.get("posterior_separates_classes") else "; cannot separate the classes"
             return (f"posterior 95 %: Q_lr [{g['Q_lr'][0]:.2f}, {g['Q_lr'][1]:.2f}], Q_ap "
                     f"[{g['Q_ap'][0]:.2f}, {g['Q_ap'][1]:.2f}]{sep}")
+        if t.get("answered_by", "").startswith("prior"):
+            why = t["posterior_unreadable"]
+            why = ("less than one cycle, no fit" if "fewer than 1 cycles" in why else
+                   "the fit does not vibrate, no profile region" if "does not vibrate" in why
+                   else why.split("; ")[0])
+            p = t["predictive_check"].get("p_value")
+            return (f"plane cannot be read ({why}; posterior check failed, p = {p:.3f}): "
+                    f"population prior; cannot separate the classes")
         g = t.get("profile_region") or {}
         why = "posterior refused" if t.get("posterior_refused") else "check failed"
         return (f"profile ({why}): Q_lr [{g['Q_lr'][0]:.2f}, {g['Q_lr'][1]:.2f}], Q_ap "

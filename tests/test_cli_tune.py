@@ -408,3 +408,23 @@ def test_region_method_both_prints_and_draws_the_two_side_by_side(tmp_path):
     entities = read_recording(out / "tuning.rrd")
     assert "/posterior/plane/draws" in entities and "/region/plane/grid" in entities
     assert "posterior.parquet" in lines[-1]
+
+
+def test_a_short_waveform_no_estimator_supports_is_still_refused(tmp_path):
+    """Less than one cycle at a frame rate no estimator was trained for: no fit, and the
+    posterior cannot read it either (bad input, not a clip the plane cannot be read from):
+    refused in one line naming both, exit 2, nothing written."""
+    from vfensemble.waveform import read_waveform, write_waveform
+
+    wf = read_waveform(POST_CAL)
+    t = np.arange(30) / 10000.0  # 3 ms at 10000 frames/s: half a cycle of 166 Hz
+    opening = 0.05 * (1.0 + np.sin(2 * np.pi * 166.0 * t))[:, None]
+    wf.data = opening * np.array([-1.0, -1.0, -1.0, 1.0, 1.0, 1.0])
+    wf.time_ms, wf.fs_hz = t * 1000.0, 10000.0
+    write_waveform(wf, tmp_path, "short", parquet=False)
+    res = invoke(tmp_path / "short.csv", "--out", tmp_path / "o")
+    assert res.exit_code == 2, res.output
+    err = res.stderr.strip()
+    assert len(err.splitlines()) == 1 and "fewer than 1 cycles" in err
+    assert "the posterior cannot answer" in err and "frame rate 10000 Hz" in err
+    assert not (tmp_path / "o").exists()

@@ -136,3 +136,28 @@ def test_the_answer_block_of_a_clip_runs_its_predictive_check(healthy_clip):
     assert lines[0].startswith("  posterior 50% region")
     if not block["separates_classes"]:
         assert any("cannot separate the classes" in ln for ln in lines)
+
+
+def test_the_population_answer_is_the_prior_on_the_plane():
+    """The answer where the plane cannot be read (`posterior.unread`): the estimator's
+    training population on the plane. Its draws' classes give back the base rates it states
+    (within sampling error of 4000 draws), its class information is 0, and the mixture
+    fitted for its regions puts the level's mass in them (pieces within 0.02)."""
+    import numpy as np
+
+    from vfensemble.plane.classify import default_classifier
+    from vfensemble.posterior.estimator import load_estimator
+    from vfensemble.posterior.unread import population_posterior
+
+    est = load_estimator("clip30")
+    pop = population_posterior(est)
+    assert pop.class_probabilities == est.meta["class_base_rates"]
+    assert pop.class_information == 0.0 and not pop.separates
+    labels = default_classifier().predict(pop.samples[:, 0], pop.samples[:, 1]).labels
+    for c, rate in est.meta["class_base_rates"].items():
+        assert abs(np.mean(labels.astype(str) == c) - rate) < 0.02, c
+    for level, region in pop.regions.items():
+        mass = sum(p["mass"] for p in region.pieces)
+        assert abs(mass - level) < 0.02, (level, mass)
+        inside = np.mean(pop.log_density >= region.log_threshold)
+        assert abs(inside - level) < 0.01

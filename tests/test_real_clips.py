@@ -2,8 +2,9 @@
 glottis that stays open is not refused, a clip of one cycle or less says what it cannot
 give, a channel whose f0 disagrees with the glottal gap's is flagged instead of printed as
 a measurement, and tune answers with the clip posterior (`clip30`), saying when 30 frames
-cannot separate the classes. Four clips of the project's BAGLS clip set
-(datasets/bagls_clips/README.md)."""
+cannot separate the classes, or, where its check fails and nothing else answers, that the
+plane cannot be read from the clip (the population prior answers). Six clips of the
+project's BAGLS clip set (datasets/bagls_clips/README.md)."""
 
 import json
 import re
@@ -13,6 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from vfensemble.cli import app
+from vfensemble.recording import read_recording
 
 CLIPS = Path(__file__).resolve().parents[1] / "datasets" / "bagls_clips"
 ENV = {"COLUMNS": "200"}
@@ -173,3 +175,70 @@ def test_any_camera_rate_gets_an_integration_step_that_divides_its_frame_period(
         dt = dividing_dt(fs)
         assert 0.009 < dt < 0.01
         step_plan(7.5, dt, fs)  # raises where the step does not divide the period
+
+
+@pytest.fixture(scope="module")
+def unreadable(tmp_path_factory):
+    """extract, tune and classify --tuned on two healthy clips that `tune` once refused:
+    clip88 (0.65 cycles: no fit, and the clip posterior's predictive check fails) and
+    clip452 (edges that cross and coincide: the check fails and the profile region's best
+    fit does not vibrate): {clip: (tune result, report.json, classify result, folder)}."""
+    base = tmp_path_factory.mktemp("unread")
+    out = {}
+    for clip in ("clip88", "clip452"):
+        ex = CliRunner().invoke(app, ["extract", str(CLIPS / f"{clip}.mp4"), "--out",
+                                      str(base / clip)], env=ENV)
+        assert ex.exit_code == 0, (clip, ex.output)
+        wave = base / clip / "waveforms.csv"
+        axis = json.loads(wave.with_suffix(".json").read_text())["axis"]
+        folder = base / clip / "tune"
+        tu = CliRunner().invoke(app, ["tune", str(wave), "--budget", "30", "--cm-per-px",
+                                      f"{1.5 / axis['length_px']:.6g}", "--out",
+                                      str(folder)], env=ENV)
+        assert tu.exit_code == 0, (clip, tu.output)
+        cl = CliRunner().invoke(app, ["classify", "--tuned", str(folder)], env=ENV)
+        assert cl.exit_code == 0, (clip, cl.output)
+        out[clip] = (tu, json.loads((folder / "report.json").read_text()), cl, folder)
+    return out
+
+
+def test_a_clip_the_plane_cannot_be_read_from_is_answered_by_the_population(unreadable):
+    """Where the clip posterior's check fails and nothing else answers, tune exits 0 and
+    says that the plane cannot be read from the clip and why; its answer is the population
+    prior (report.json's posterior block, method "prior"): the estimator's base rates as
+    class probabilities, which cannot separate the classes, and the population's regions;
+    classify --tuned reads it and says the same; no pathology reaches a false alarm."""
+    from vfensemble.posterior.estimator import load_estimator
+
+    base = load_estimator("clip30").meta["class_base_rates"]
+    why = {"clip88": "fewer than 1 cycles", "clip452": "best fit does not vibrate"}
+    for clip, (tu, rep, cl, folder) in unreadable.items():
+        post = rep["posterior"]
+        assert post["method"] == "prior" and post["estimator"] == "clip30", post["method"]
+        assert why[clip] in post["unreadable"] and "predictive check fails" in post["unreadable"]
+        assert post["predictive_check"]["passed"] is False
+        assert post["class_probabilities"] == pytest.approx(base)
+        assert post["separates_classes"] is False and post["class_information"] == 0.0
+        r50, r95 = post["regions"]["0.5"], post["regions"]["0.95"]
+        assert r95["Q_lr"][0] <= r50["Q_lr"][0] <= r50["Q_lr"][1] <= r95["Q_lr"][1]
+        assert r95["pieces"] and "asymmetry_region" not in rep
+        for text in (tu.stdout, cl.stdout):
+            assert "the plane cannot be read from this clip" in text, (clip, text)
+            assert "cannot separate the classes" in text, (clip, text)
+        assert "## Posterior: the plane cannot be read" in (folder / "report.md").read_text()
+        probs = _probabilities(cl.stdout)
+        assert probs == pytest.approx({k: round(v, 3) for k, v in base.items()}, abs=1e-9)
+        assert max(p for k, p in probs.items() if k != "healthy") <= 0.8
+        entities = read_recording(folder / "tuning.rrd")
+        assert "/posterior/plane/draws" in entities and "/report" in entities
+
+
+def test_a_fit_without_a_region_is_kept_beside_the_population_answer(unreadable):
+    """clip452: the fit is kept (params.toml) and report.json says why there is no profile
+    region; clip88 holds less than a cycle: no fit, no params.toml."""
+    _, rep, _, folder = unreadable["clip452"]
+    assert (folder / "params.toml").is_file() and "stages" in rep
+    assert "does not vibrate" in rep["profile_region"]["unavailable"]
+    _, rep88, _, folder88 = unreadable["clip88"]
+    assert not (folder88 / "params.toml").exists() and "stages" not in rep88
+    assert "fewer than 1 cycles" in rep88["fit"]["skipped"]

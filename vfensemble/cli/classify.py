@@ -55,6 +55,7 @@ def classify(
                                                      ("level", "Q_lr", "Q_ap", "pieces")},
                      "class_probabilities": r["class_probabilities"], "point": r["point"]}
                     | ({"separation": r["separation"]} if r.get("separation") else {})
+                    | ({"unreadable": r["unreadable"]} if r.get("unreadable") else {})
                     for r in regions]
             echo(json.dumps(docs[0] if len(docs) == 1 else docs, indent=2) if as_json
                  else format_tuned(docs))
@@ -180,8 +181,11 @@ def format_tuned(docs: list[dict]) -> str:
     for d in docs:
         r = d["region"]
         probs = sorted(d["class_probabilities"].items(), key=lambda kv: -(kv[1] or 0.0))
-        lines.append(f"{d['input']}: region at level {r['level']:g}: Q_lr {iv(r['Q_lr'])}, "
+        what = "the population's region" if d.get("unreadable") else "region"
+        lines.append(f"{d['input']}: {what} at level {r['level']:g}: Q_lr {iv(r['Q_lr'])}, "
                      f"Q_ap {iv(r['Q_ap'])} ({len(r['pieces'])} pieces)")
+        if d.get("unreadable"):  # no reading of the clip: the population's own answer
+            lines.append("  " + d["unreadable"])
         lines.append("  " + ", ".join(f"{k} {v:.3f}" for k, v in probs))
         if d.get("separation"):  # the posterior's word that 30 frames cannot tell
             lines.append("  " + d["separation"])

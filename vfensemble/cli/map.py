@@ -98,7 +98,9 @@ def write_all(sp, members, out: Path, q_lr: tuple[float, float] | None = None,
     by_label = filled.groupby("label")["sustained_fraction"].mean()
     labels = ", ".join(f"{k} {v:.2f}" for k, v in by_label.items())
     over = "".join(f"\noverlay {t['folder']}: Q_lr {_iv(t['region']['Q_lr'])}, Q_ap "
-                   f"{_iv(t['region']['Q_ap'])}" for t in (tuned or []))
+                   f"{_iv(t['region']['Q_ap'])}" + (
+                       " (the population prior's: the plane cannot be read from this clip)"
+                       if t.get("unreadable") else "") for t in (tuned or []))
     return (f"map {sp.name}: {len(members)} members, {len(filled)} of {len(cells)} plane cells "
             f"filled; sustained fraction {members['sustained'].mean():.3f}\n"
             f"regimes: {regimes}\nmean sustained fraction by classifier region: {labels}\n"

@@ -227,10 +227,13 @@ def tune(
 def posterior_only(target, why: str, final: Path, seed: int) -> None:
     """tune's answer for a waveform too short to fit (`why`: the refusal of
     `load_target`): the posterior of the plane alone, in report.json (`posterior`, and
-    `fit` saying why none was made), report.md and region.parquet (the draws: what
-    `classify --tuned` reads). No params.toml or tuning.rrd: there is no tuned set. Raises
-    WaveformError (`why`, and why the posterior cannot answer either) where the posterior
-    refuses the waveform or its predictive check fails."""
+    `fit` saying why none was made), report.md, tuning.rrd (the waveform, the report, the
+    draws on the plane) and region.parquet (the draws: what `classify --tuned` reads). No
+    params.toml: there is no tuned set. Where the posterior's predictive check fails too,
+    the plane cannot be read from the waveform: the population prior answers, said so
+    (`posterior.unread`). Raises WaveformError (`why`, and why the posterior cannot answer)
+    where the estimator refuses the waveform (bad input: a rate, length or scale it was not
+    trained for)."""
     from ..errors import WaveformError
     from ..io import staged_outputs, write_json_atomic, write_text_atomic
     from ..kernels import init
@@ -238,28 +241,50 @@ def posterior_only(target, why: str, final: Path, seed: int) -> None:
         posterior_answer,
         posterior_lines,
         posterior_markdown,
+        unread_answer,
         write_samples,
     )
 
+    short = why.removeprefix(f"{target.source}: ")
     with staged_outputs(final, OUTPUTS) as stage:
         init("cpu", None)
-        post, block = posterior_answer(target, seed=seed)
-        if post is None or not block["predictive_check"].get("passed"):
-            reason = block.get("refused") or (
-                f"its predictive check fails (p = "
-                f"{block['predictive_check'].get('p_value', float('nan')):.3f})")
-            raise WaveformError(f"{why}; no fit, and the posterior cannot answer: {reason}")
+        answer = posterior_answer(target, seed=seed)
+        if answer[0] is None:
+            raise WaveformError(f"{why}; no fit, and the posterior cannot answer: "
+                                f"{answer[1]['refused']}")
+        if not answer[1]["predictive_check"].get("passed"):
+            answer = unread_answer(answer, f"{short}: no fit")
+        post, block = answer
         rep = {"waveform": str(target.source), "short_clip": True, "posterior": block,
                "fit": {"skipped": f"{why}: no model f0 to fit; the posterior of the plane "
                                   "answers from the clip's shape alone"}}
         write_json_atomic(stage / "report.json", rep)
         write_samples(stage / "region.parquet", post)
-        write_text_atomic(stage / "report.md", f"# tune {target.source}\n\n"
-                          f"No fit: {rep['fit']['skipped']}.\n\n{posterior_markdown(block)}")
-    short = why.removeprefix(f"{target.source}: ")
-    echo("\n".join([f"{target.source}: no fit ({short}); the posterior answers",
-                     *posterior_lines(block),
-                     f"wrote {final}/report.json, report.md, region.parquet (posterior draws)"]))
+        md = (f"# tune {target.source}\n\nNo fit: {rep['fit']['skipped']}.\n\n"
+              f"{posterior_markdown(block)}")
+        write_text_atomic(stage / "report.md", md)
+        _waveform_recording(stage / "tuning.rrd", target, md, answer)
+    unread = block.get("method") == "prior"
+    drawn = "population" if unread else "posterior"
+    echo("\n".join([f"{target.source}: no fit ({short}); " + (
+        "the plane cannot be read from this clip" if unread else "the posterior answers"),
+        *posterior_lines(block),
+        f"wrote {final}/report.json, report.md, tuning.rrd, region.parquet ({drawn} draws)"]))
+
+
+def _waveform_recording(path: Path, target, md: str, answer: tuple) -> None:
+    """tuning.rrd without a fit: the waveform's traces (no model), the report and the
+    draws on the plane."""
+    import numpy as np
+
+    from ..model.params import layout
+    from ..recording.tuning import write_tuning
+
+    exp = np.asarray(target.data, dtype=np.float64)
+    write_tuning(path, history=[], exp=exp, model=np.full_like(exp, np.nan),
+                 fs_hz=target.fs_hz, channels=list(target.channels), trajectory=[],
+                 columns=layout(exp.shape[1] // 2).columns, report_md=md,
+                 title=f"tune {target.source}", posterior=_posterior_panel(answer))
 
 
 def write_params(out: Path, ps, info: dict | None = None, name: str = "params.toml") -> Path:
@@ -296,7 +321,6 @@ def run(target, ps, spec, out: Path, shown: Path | None = None,
     from ..io import write_json_atomic, write_text_atomic
     from ..recording.tuning import write_tuning
     from ..tuning.report import report_markdown
-    from ..tuning.tune import tune as tune_fn
 
     def improved(best, row, stage):
         # Ctrl-C at any moment leaves the best set so far (atomic write).
@@ -309,7 +333,7 @@ def run(target, ps, spec, out: Path, shown: Path | None = None,
         # Ctrl-C during the region leaves the grid points so far, marked incomplete.
         spec = replace(spec, region=replace(spec.region, on_progress=lambda reg: write_region(
             out / "region.parquet", reg)))
-    res = tune_fn(target, ps, spec, on_improve=improved)
+    res, answer, unavailable = _tune_or_unread(target, ps, spec, improved, answer)
     best = res.best.replace(name="tuned")
     write_params(out, best, {"stage": "final", "objective": res.report["final"]["objective"]})
     if res.region is not None:
@@ -318,6 +342,8 @@ def run(target, ps, spec, out: Path, shown: Path | None = None,
             write_params(out, res.region.parsimonious, {"point": "parsimonious"},
                          name="parsimonious.toml")
     rep = res.report
+    if unavailable is not None:
+        rep["profile_region"] = {"unavailable": unavailable}
     if answer is not None:
         from ..posterior.report import posterior_markdown, write_samples
 
@@ -350,13 +376,41 @@ def run(target, ps, spec, out: Path, shown: Path | None = None,
     echo(summary_text(rep, shown or out))
 
 
+def _tune_or_unread(target, ps, spec, improved, answer: tuple | None):
+    """(tune result, answer, why the profile region is unavailable or None). Where the
+    profile region cannot be computed (its best fit does not vibrate) the fit is kept; a
+    posterior that passed its check answers alone, one that failed gives way to the
+    population answer (`posterior.unread`: the plane cannot be read from this waveform).
+    Without a posterior (--region-method profile, or the estimator refused the waveform)
+    the refusal stands."""
+    from ..tuning.region import RegionUnavailable
+    from ..tuning.tune import tune as tune_fn
+
+    try:
+        return tune_fn(target, ps, spec, on_improve=improved), answer, None
+    except RegionUnavailable as exc:
+        if answer is None or answer[0] is None or exc.result is None:
+            raise
+        why = "the profile region cannot be computed: " + str(exc).removeprefix(
+            "region: ").split(";")[0]
+        if not answer[1]["predictive_check"].get("passed"):
+            from ..posterior.report import unread_answer
+
+            answer = unread_answer(answer, why)
+        return exc.result, answer, why
+
+
 def _posterior_panel(answer: tuple | None) -> dict | None:
     """What tuning.rrd draws of the posterior (`recording.tuning.write_tuning`)."""
     if answer is None or answer[0] is None:
         return None
     post = answer[0]
-    return {"samples": post.samples, "log_density": post.log_density,
-            "thresholds": {lv: r.log_threshold for lv, r in post.regions.items()}}
+    panel = {"samples": post.samples, "log_density": post.log_density,
+             "thresholds": {lv: r.log_threshold for lv, r in post.regions.items()}}
+    if answer[1].get("method") == "prior":
+        panel["view"] = ("population prior (Q_lr, Q_ap): the plane cannot be read from this "
+                         "clip; dark green 50 %, light green 95 % of the population")
+    return panel
 
 
 def summary_text(rep: dict, out: Path) -> str:
@@ -385,10 +439,14 @@ def summary_text(rep: dict, out: Path) -> str:
                  f"{_fmt(f.get('h_err_max_cm'), '.4f')} cm  max|A~| "
                  f"{_fmt(f.get('A_err_max_cm'), '.4f')} cm  tolerances "
                  f"{'met' if f['reached_tolerances'] else 'NOT met'}")
-    lines.append("  best fit " + q if "asymmetry_region" in rep else "  " + q)
+    if "unavailable" in rep.get("profile_region", {}):
+        q = "(no region: it does not vibrate) " + q
+    lines.append("  best fit " + q if "asymmetry_region" in rep or "profile_region" in rep
+                 else "  " + q)
     drawn = "regions" in rep.get("posterior", {})
+    whose = "population" if rep.get("posterior", {}).get("method") == "prior" else "posterior"
     extra = (", parsimonious.toml, region.parquet" if "asymmetry_region" in rep else
-             ", region.parquet (posterior draws)" if drawn else "")
+             f", region.parquet ({whose} draws)" if drawn else "")
     if drawn and "asymmetry_region" in rep:
         extra += ", posterior.parquet"
     lines.append(f"wrote {out}/params.toml, report.json, report.md, tuning.rrd{extra}")

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from .api import Posterior
+from .unread import population_summary
 
 
 def posterior_block(post: Posterior, check: dict[str, Any] | None) -> dict[str, Any]:
@@ -30,21 +31,27 @@ def posterior_lines(block: dict[str, Any]) -> list[str]:
     """The summary's leading lines (plain text)."""
     if "refused" in block:
         return [f"  posterior: refused ({block['refused']}); the profile region answers"]
-    lines = []
+    unread = block.get("method") == "prior"
+    lines = ([f"  {population_summary(block)}; the population's regions and base rates "
+              f"follow"] if unread else [])
     for lv, r in block["regions"].items():
         pieces = len(r["pieces"])
-        lines.append(f"  posterior {float(lv):.0%} region: Q_lr [{r['Q_lr'][0]:.3f}, "
+        lines.append(f"  {'population' if unread else 'posterior'} {float(lv):.0%} region: "
+                     f"Q_lr [{r['Q_lr'][0]:.3f}, "
                      f"{r['Q_lr'][1]:.3f}], Q_ap [{r['Q_ap'][0]:.3f}, {r['Q_ap'][1]:.3f}]"
                      + (f" in {pieces} pieces" if pieces > 1 else ""))
     probs = block["class_probabilities"]
-    lines.append("  posterior class probabilities: " + ", ".join(
+    lines.append(f"  {'population (base rates)' if unread else 'posterior'} class "
+                 "probabilities: " + ", ".join(
         f"{c} {p:.2f}" for c, p in sorted(probs.items(), key=lambda kv: -kv[1])))
     if block.get("separates_classes") is False:
         lines.append("  " + separation_text(block))
     chk = block["predictive_check"]
     if chk.get("passed") is False:
         lines.append(f"  predictive check FAILED (p = {chk.get('p_value', 0):.3f}): the "
-                     f"waveform is unlike the population; the profile region answers")
+                     f"waveform is unlike the population; " + (
+                         "no profile region either" if unread else "the profile region "
+                         "answers"))
     elif chk.get("passed"):
         lines.append(f"  predictive check passed (p = {chk['p_value']:.2f}, "
                      f"{chk['sustained_replicates']} replicates)")
@@ -53,6 +60,9 @@ def posterior_lines(block: dict[str, Any]) -> list[str]:
 
 def separation_text(block: dict[str, Any]) -> str:
     """The sentence that says the waveform cannot separate the classes."""
+    if block.get("method") == "prior":
+        return ("this waveform cannot separate the classes: its class probabilities are the "
+                "population's base rates (none of the information of a certain answer)")
     return (f"this waveform cannot separate the classes: its class probabilities hold "
             f"{block['class_information']:.2f} of the information of a certain answer "
             f"(1 - entropy / the prior's entropy; below {block['separation_min']:g} the top "
@@ -71,6 +81,8 @@ def posterior_markdown(block: dict[str, Any]) -> str:
         for lv, r in block["regions"].items())
     probs = " · ".join(f"{c} {p:.2f}" for c, p in block["class_probabilities"].items())
     chk = block["predictive_check"]
+    if block.get("method") == "prior":
+        return unread_markdown(block, rows)
     verdict = ("passed" if chk.get("passed") else "FAILED: the waveform is unlike the "
                "population the estimator learned; read the profile region instead")
     sep = (f"Note: {separation_text(block)}.\n\n"
@@ -79,6 +91,20 @@ def posterior_markdown(block: dict[str, Any]) -> str:
             f"| level | Q_lr | Q_ap | pieces |\n|---|---|---|---|\n{rows}\n\n"
             f"Class probabilities: {probs}.\n\n{sep}Predictive check: {verdict} "
             f"(p = {chk.get('p_value', float('nan')):.3f}).\n\n")
+
+
+def unread_markdown(block: dict[str, Any], rows: str) -> str:
+    """report.md's section for a population answer (`unread` module docstring)."""
+    chk = block["predictive_check"]
+    probs = " · ".join(f"{c} {p:.2f}" for c, p in block["class_probabilities"].items())
+    return (f"## Posterior: the plane cannot be read from this clip\n\n"
+            f"{population_summary(block)[0].upper()}{population_summary(block)[1:]}.\n\n"
+            f"Predictive check of the posterior: FAILED (p = "
+            f"{chk.get('p_value', float('nan')):.3f}): the waveform is unlike the population "
+            f"the estimator learned.\n\n{block['method_detail']}.\n\n"
+            f"| level | Q_lr (population) | Q_ap (population) | pieces |\n|---|---|---|---|\n"
+            f"{rows}\n\nClass probabilities (the population's base rates): {probs}.\n\n"
+            f"Note: {separation_text(block)}.\n\n")
 
 
 def write_samples(path: Path, post: Posterior) -> Path:
@@ -125,6 +151,28 @@ def posterior_answer(target: Any, seed: int = 0) -> tuple[Posterior | None, dict
     return post, block
 
 
+def check_failure(check: dict[str, Any]) -> str:
+    """Why the predictive check failed, in words: "the posterior's predictive check fails
+    (p = 0.005)" (or the check's own reason where it could not compute p)."""
+    why = check.get("reason") or f"p = {check.get('p_value', float('nan')):.3f}"
+    return f"the posterior's predictive check fails ({why})"
+
+
+def unread_answer(answer: tuple[Posterior, dict[str, Any]], why: str
+                  ) -> tuple[Posterior, dict[str, Any]]:
+    """The population answer (`unread` module docstring) in place of a posterior whose
+    predictive check failed (`answer`, from `posterior_answer`), where nothing else answers:
+    `why` says what else failed (no fit, no profile region); the check's failure is added."""
+    from .unread import population_posterior, unread_block
+
+    post, block = answer
+    pop = population_posterior(post.estimator)
+    out = unread_block(pop, f"{why}; {check_failure(block['predictive_check'])}",
+                       block["predictive_check"])
+    out["wall_s"] = block.get("wall_s")
+    return pop, out
+
+
 def read_posterior_folder(folder: Path, rep: dict[str, Any], points: Any,
                           option: str) -> dict[str, Any]:
     """A tune folder answered by the posterior (its report.json `rep`, its region.parquet
@@ -148,5 +196,9 @@ def read_posterior_folder(folder: Path, rep: dict[str, Any], points: Any,
             "class_probabilities": block["class_probabilities"],
             "separation": (separation_text(block) if block.get("separates_classes") is False
                            else None),
+            "unreadable": (population_summary(block) if block.get("method") == "prior"
+                           else None),
             "point": {"Q_lr": float(best["Q_lr"]), "Q_ap": float(best["Q_ap"]),
-                      "source": "the densest posterior draw"}, "points": points}
+                      "source": ("the densest population draw (the plane cannot be read "
+                                 "from this waveform)" if block.get("method") == "prior"
+                                 else "the densest posterior draw")}, "points": points}

@@ -17,7 +17,9 @@ what the colours mean:
 
 - `posterior/plane` (when the posterior answered, docs/posterior.md): the posterior draws at
   their (Q_lr, Q_ap), dark green inside the 50 % highest-density region, light green inside
-  the 95 % one, grey outside (log density on hover), and the densest draw, labelled.
+  the 95 % one, grey outside (log density on hover), and the densest draw, labelled. Where
+  the plane cannot be read from the waveform (`posterior.unread`), the same for the
+  population prior's draws, the view's name saying so.
 
 Colours are chosen for the viewer's dark theme: no series or mark is black.
 """
@@ -78,8 +80,12 @@ def posterior_frame(posterior: dict) -> Frame:
     return Frame(_pad(*_span(q[:, 0])), _pad(*_span(q[:, 1])), "Q_lr", "Q_ap")
 
 
-def tuning_blueprint(channels: list[str], frames: dict[str, Frame] | None = None
-                     ) -> rrb.Blueprint:
+POSTERIOR_VIEW = ("posterior (Q_lr, Q_ap): dark green 50 %, light green 95 % region, grey "
+                  "outside")
+
+
+def tuning_blueprint(channels: list[str], frames: dict[str, Frame] | None = None,
+                     posterior_view: str = POSTERIOR_VIEW) -> rrb.Blueprint:
     traces = rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/traces/{c}", name=f"{c} (cm)")
                             for c in channels])
     spectra = rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/spectra/{c}",
@@ -99,9 +105,8 @@ def tuning_blueprint(channels: list[str], frames: dict[str, Frame] | None = None
                              f"profile of {a}: Δχ² (axis to {top:.4g}), green inside",
                              "$origin/**") for a in ("Q_lr", "Q_ap")]))
     if frames is not None and "posterior" in frames:
-        views.append(frames["posterior"].view(
-            "/posterior/plane", "posterior (Q_lr, Q_ap): dark green 50 %, light green 95 % "
-            "region, grey outside", "$origin/**"))
+        views.append(frames["posterior"].view("/posterior/plane", posterior_view,
+                                              "$origin/**"))
     # The region's column is the tune's result: a little wider than the others.
     shares = [1.0, 1.0, 1.0, 1.4, 1.4][:len(views)]
     return rrb.Blueprint(rrb.Horizontal(*views, column_shares=shares), collapse_panels=True)
@@ -207,14 +212,16 @@ def write_tuning(path: str | Path, *, history: list[dict], exp: np.ndarray,
     """Write the recording atomically. `exp`, `model` (L, C) are the aligned final pair;
     `history` the per-call records of the tracker; `trajectory` the best sets in order;
     `posterior`: {"samples" (S, 2), "log_density" (S,), "thresholds" {0.5: .., 0.95: ..}}
-    of the posterior draws, drawn on their own plane."""
+    of the posterior draws, drawn on their own plane (the view named by its optional
+    "view": the population's draws where the plane cannot be read from the waveform)."""
     from ..analysis import amplitude_spectrum
     from ._core import send_series
 
     frames = region_frames(region) if region is not None else None
     if posterior is not None:
         frames = {**(frames or {}), "posterior": posterior_frame(posterior)}
-    with recording_file(path, tuning_blueprint(channels, frames),
+    view = (posterior or {}).get("view") or POSTERIOR_VIEW
+    with recording_file(path, tuning_blueprint(channels, frames, view),
                         recording_name=title) as rec:
         calls = np.array([h["call"] for h in history], dtype=np.int64)
         if calls.size:

@@ -240,6 +240,14 @@ class NoiseFit:
         return self.rss * self.white / self.cm ** 2
 
 
+class RegionUnavailable(SpecError):
+    """The profile region cannot be computed for this waveform (its best fit does not
+    vibrate). `result`: the tune's fit without a region (`tuning.tune.tune` sets it), so
+    that a caller with another answer keeps the fit."""
+
+    result = None
+
+
 @dataclass(frozen=True)
 class ProfileGrid:
     """The profiles' grid points: kind (Q_lr, Q_ap, joint) and targets (NaN: free)."""
@@ -263,7 +271,8 @@ def polish_seeds(run: RegionRun, seeds: list[ParameterSet]) -> list[ParameterSet
     got = lm_run.lookup(pol.x)
     ok = np.isfinite(got.chi)
     if not ok[0]:
-        raise SpecError("region: the best fit does not vibrate; no region to compute")
+        raise RegionUnavailable("region: the best fit does not vibrate; no region to "
+                                "compute")
     run.notes.append(f"seeds polished on the misfit ({pol.iterations} iterations, "
                      f"{pol.reason})")
     return [ParameterSet.from_vector(got.values[i], best.n, best.body, best.aero,

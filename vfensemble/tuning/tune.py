@@ -19,7 +19,7 @@ from . import report
 from .global_search import global_search
 from .objective import Budget, Objective, Tracker
 from .profile import q_of
-from .region import SPAN_LOG, profile_region
+from .region import SPAN_LOG, RegionUnavailable, profile_region
 from .region_result import Region
 from .report import TuneResult, q_factors
 from .spec import TuneSpec
@@ -71,6 +71,8 @@ def tune(target: Waveform, start: ParameterSet, spec: TuneSpec | None = None, *,
     Raises:
         SpecError: `target` has 2m channels for a model of n != m segments, or is not in cm
             (pixel waveforms need a stated scale first), or an option is out of range.
+        RegionUnavailable: the region was asked for and its best fit does not vibrate
+            (the fit without a region is the exception's `result`).
     """
     spec = TuneSpec.of(spec, **options)
     if target.data.shape[1] != 2 * start.n:
@@ -94,7 +96,11 @@ def tune(target: Waveform, start: ParameterSet, spec: TuneSpec | None = None, *,
     out = report.finish(target, best, stages, tracker, spec)
     out.trajectory = trajectory
     if spec.region is not None:
-        out.region = region_step(target, out, spec)
+        try:
+            out.region = region_step(target, out, spec)
+        except RegionUnavailable as exc:
+            exc.result = out  # the fit stays: the caller may have another answer
+            raise
         report.add_region(out.report, out.region)
     return out
 
