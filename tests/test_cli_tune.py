@@ -428,3 +428,23 @@ def test_a_short_waveform_no_estimator_supports_is_still_refused(tmp_path):
     assert len(err.splitlines()) == 1 and "fewer than 1 cycles" in err
     assert "the posterior cannot answer" in err and "frame rate 10000 Hz" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_too_few_samples_to_fit_are_refused_in_one_line(tmp_path):
+    """10 samples at 4000 frames/s (2.5 ms, one cycle of 400 Hz): too few to align a
+    model and hold the window's f0 (it was an internal error, exit 1): refused in one line
+    naming the samples and what a fit needs, and why the posterior cannot answer (30
+    frames or more), exit 2."""
+    from vfensemble.waveform import read_waveform, write_waveform
+
+    wf = read_waveform(POST_CAL)
+    t = np.arange(10) / 4000.0
+    wf.data = 0.05 * (1.0 + np.sin(2 * np.pi * 400.0 * t))[:, None] * np.array(
+        [-1.0, -1.0, -1.0, 1.0, 1.0, 1.0])
+    wf.time_ms, wf.fs_hz = t * 1000.0, 4000.0
+    write_waveform(wf, tmp_path, "ten", parquet=False)
+    res = invoke(tmp_path / "ten.csv", "--out", tmp_path / "o")
+    assert res.exit_code == 2, res.output
+    err = res.stderr.strip()
+    assert len(err.splitlines()) == 1
+    assert "10 samples (2.5 ms); a fit needs at least 16" in err and "30 frames" in err

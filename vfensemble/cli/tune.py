@@ -13,6 +13,9 @@ from ._app import DT_RANGE_MS, app, bounded, default_out, echo, guarded, out_hel
 OUTPUTS = ("params.toml", "report.json", "report.md", "tuning.rrd", "parsimonious.toml",
            "region.parquet", "posterior.parquet")
 OUT_HELP = out_help("tune", "waveform stem")
+#: The fewest samples a fit reads: a short clip's model is aligned within half its length
+#: (`tuning.scoring`), and the f0 of the aligned window needs 8 (`analysis.short_clip_f0`).
+MIN_FIT_SAMPLES = 16
 
 
 class Method(StrEnum):
@@ -38,15 +41,22 @@ class Model(StrEnum):
 def load_target(path: Path, cm_per_px: float | None, min_cycles: float = 1.0):
     """The waveform in cm: px through `cm_per_px` (else the scale its sidecar states, as
     `extract --cm-per-px/--glottal-length-cm` writes it), mm divided by 10; refused
-    (WaveformError) when its total glottal gap holds fewer than `min_cycles` cycles."""
+    (WaveformError) when `min_cycles` > 0 (a fit is to be made) and it holds fewer than
+    `MIN_FIT_SAMPLES` samples or its total glottal gap fewer than `min_cycles` cycles."""
     from ..analysis.f0 import require_cycles
-    from ..errors import SpecError
+    from ..errors import SpecError, WaveformError
     from ..waveform import read_waveform
 
     # A real clip's edge may be constant (held on the glottal axis by the segmentation): the
     # fit weighs it as measured, the posterior refuses it (its features need every edge).
     wf = read_waveform(path, constant_ok=True)
     if min_cycles > 0:  # BAGLS clips hold 1.5-3 cycles: the fit needs a clip of at least one
+        n = wf.data.shape[0]
+        if n < MIN_FIT_SAMPLES:
+            raise WaveformError(f"{path}: {n} samples ({n / wf.fs_hz * 1e3:.4g} ms); a fit "
+                                f"needs at least {MIN_FIT_SAMPLES} (the model is aligned "
+                                f"within half the waveform's length, and the aligned "
+                                f"window must hold {MIN_FIT_SAMPLES // 2})")
         require_cycles(wf, min_cycles)
     if wf.units == "px":
         calibration = wf.meta.get("calibration")
