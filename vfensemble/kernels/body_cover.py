@@ -162,11 +162,12 @@ def spread_for(items: int) -> int:
     return max(1, -(-SPREAD_ITERATIONS // max(1, items)))
 
 
-# Members per block of the lanes kernel: one vector register of float64 lanes where the
-# vectorizer plans with 512-bit vectors (8), else 4 (256-bit AVX2; on 128-bit SSE2 two
-# 2-wide halves). Measured per target in docs/performance.md: 16 lanes ran no faster than 8.
+# Members per block of the lanes kernel: two vector registers of float64 lanes where the
+# vectorizer plans with 512-bit vectors (16: with the RK4 stages unrolled, 1.4x faster than
+# 8 lanes and 1.5x faster than 8 with a stage loop), else 4 (256-bit AVX2, where 8 ran no
+# faster; on 128-bit SSE2 two 2-wide halves). Measured in docs/performance.md.
 LANES = 4
-LANES_512 = 8
+LANES_512 = 16
 # n up to which the lanes kernel is the default (docs/performance.md, per-n table).
 LANES_MAX_N = 3
 
@@ -432,9 +433,10 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
 
         Each block copies its members' constants and states into local (column, lane)
         arrays once per launch; every RK4 stage then runs one lane loop whose body is one
-        member's right-hand side, and LLVM vectorizes it across the lanes. The stages are a
-        run-time loop so that the right-hand side is generated once, not four times: half
-        the compile time at the same speed (docs/performance.md). Lanes past N run copies of member
+        member's right-hand side, and LLVM vectorizes it across the lanes. The four stages are
+        unrolled (the right-hand side generated four times): with 16 lanes on AVX-512 that
+        ran 1.5x faster than a run-time stage loop, for about 3x the compile time
+        (docs/performance.md). Lanes past N run copies of member
         N - 1 and write nothing; a lane that stops (status >= 0) writes its state into Y at
         once and computes on from zeros, so it never feeds its blow-up on.
         """
@@ -482,10 +484,11 @@ def _build(n: int, body: str, aero: str, shared: bool, lanes: int = 0):
                                         record_aero(c, l, y, A, mbr, s)
                     if step == step1:
                         break
-                    for stage in range(4):  # classic RK4: k at y + h·(previous k)
-                        h = ti.select(stage == 0, 0.0, ti.select(stage == 3, dt, half))
-                        wk = ti.select(stage == 0 or stage == 3, 1.0, 2.0)
-                        keep = ti.select(stage == 0, 0.0, 1.0)
+                    for stage in ti.static(range(4)):  # classic RK4: k at y + h·(previous k)
+                        h = 0.0 if ti.static(stage == 0) else (
+                            dt if ti.static(stage == 3) else half)
+                        wk = 1.0 if ti.static(stage == 0 or stage == 3) else 2.0
+                        keep = 0.0 if ti.static(stage == 0) else 1.0
                         for l in range(W):  # the loops LLVM vectorizes: keep them branch-free
                             c = ti.Vector([Cl[j, l] for j in ti.static(range(NC))])
                             yt = ti.Vector([Yl[j, l] + h * Kl[j, l] for j in ti.static(range(S))])
