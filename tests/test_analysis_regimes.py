@@ -51,6 +51,30 @@ def test_vectorized_chunks_agree():
     assert np.allclose(f0[::2], 191.5, atol=0.1)
 
 
+def test_members_that_stop_vibrating_get_no_cycle_quantities():
+    """Damped and diverged members: no period, no left/right ratio, no cycle rates; the
+    members that vibrate on get exactly what they get classified alone (the rules are row
+    by row, and only those rows run them)."""
+    damped = member(fold(191.5) * np.exp(-20 * T), fold(191.5) * np.exp(-20 * T))
+    div = member(fold(191.5), fold(191.5))
+    div[100, 2] = np.nan
+    vibrating = np.stack([member(fold(191.5), fold(191.5, 0.045, 0.3)),
+                          member(fold(173.3), fold(191.5, 0.045))])
+    mixed = classify_regimes(np.stack([damped, vibrating[0], div, vibrating[1]]), FS)
+    assert list(mixed.regime) == ["damped", "periodic", "diverged", "quasiperiodic"]
+    still = [0, 2]
+    assert list(mixed.period[still]) == [0, 0] and list(mixed.lr_ratio[still]) == ["", ""]
+    assert np.isnan(mixed.f_left_hz[still]).all() and np.isnan(mixed.f_right_hz[still]).all()
+    assert np.isnan(mixed.line_fraction[still]).all()
+    assert mixed.ptp_ratio[0] < 0.5 and np.all(mixed.noise[0] >= 0)  # measured, not blank
+    alone = classify_regimes(vibrating, FS)
+    for name in type(alone).__dataclass_fields__:
+        assert np.array_equal(getattr(mixed, name)[[1, 3]], getattr(alone, name),
+                              equal_nan=getattr(alone, name).dtype.kind == "f"), name
+    empty = classify_regimes(np.zeros((0, 512, 6)), FS)
+    assert empty.code.shape == (0,) and empty.noise.shape == (0, 6)
+
+
 @pytest.fixture(scope="module")
 def model_runs():
     pytest.importorskip("taichi")

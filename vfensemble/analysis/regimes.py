@@ -319,6 +319,8 @@ def classify_regimes(edges: np.ndarray, fs_hz: float, diverged: np.ndarray | Non
     m, s, c = edges.shape
     if c % 2:
         raise ValueError(f"expected left and right channels, got {c} channels")
+    if m == 0:  # e.g. the sustained members of a sweep shard where none sustain
+        return _too_short(np.zeros((0, s, c)), np.zeros(0, dtype=bool))
     parts = [_classify_chunk(edges[i:i + chunk], fs_hz,
                              None if diverged is None else np.asarray(diverged)[i:i + chunk],
                              damp_ratio, floor, max_abs, hysteresis, tol, max_period,
@@ -347,6 +349,18 @@ def _too_short(x: np.ndarray, div: np.ndarray) -> Regimes:
     code = np.where(div, DIVERGED, UNAVAILABLE).astype(np.int8)
     return Regimes(code, zero, zero, zero.copy(), nan, nan.copy(), nan.copy(), nan.copy(),
                    nan.copy(), nan.copy(), np.full((m, c), np.nan), nan.copy())
+
+
+def _still(div: np.ndarray, ptp_last: np.ndarray, ptp_ratio: np.ndarray, sigma: np.ndarray
+           ) -> Regimes:
+    """Diverged or damped members (`div` tells which): their thirds and noise as measured;
+    no period (0), no left/right ratio, cycle rates and spectral quantities NaN."""
+    m = div.shape[0]
+    nan = np.full(m, np.nan)
+    zero = np.zeros(m, np.int64)
+    code = np.where(div, DIVERGED, DAMPED).astype(np.int8)
+    return Regimes(code, zero, zero.copy(), zero.copy(), nan, nan.copy(), ptp_last.copy(),
+                   ptp_ratio.copy(), nan.copy(), nan.copy(), sigma.copy(), nan.copy())
 
 
 def _fundamental(ref: np.ndarray, fs_hz: float, f_guess: float) -> float:
@@ -390,6 +404,19 @@ def _classify_chunk(x: np.ndarray, fs_hz: float, diverged: np.ndarray | None,
     # `sustained` (every value is finite here), from the same thirds.
     need = np.maximum(floor, NOISE_PTP * np.max(sigma, axis=-1))
     damped = ~div & ~((ptp_last >= damp_ratio * ptp_prev) & (ptp_last >= need))
+    live = ~div & ~damped
+    if not live.all():
+        # The cycle and spectral rules only for members that vibrate on (in a sweep often a
+        # small minority: 893 of the main job's 6500): every rule is row by row, so each of
+        # them gets what it would in the whole chunk.
+        out = _still(div, ptp_last, ptp_ratio, sigma)
+        if live.any():
+            rest = _classify_chunk(x[live], fs_hz, None, damp_ratio, floor, max_abs, hysteresis,
+                                   tol, max_period, sub_min, ratio_tol, line_fraction,
+                                   excess_max, fit_tol)
+            for name in Regimes.__dataclass_fields__:
+                getattr(out, name)[live] = getattr(rest, name)
+        return out
 
     # Poincaré section per channel: rows are (member, channel).
     # Excursions: left edges are negative (docs/model.md §2); flipping them makes every
