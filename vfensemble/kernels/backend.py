@@ -126,7 +126,12 @@ def init(arch: str = "cpu", threads: int | None = None, fast_math: bool = True,
                                       log_level=ti.WARN, offline_cache=True,
                                       offline_cache_file_path=str(folder),
                                       # the state vector is unrolled on purpose (S = 4(2n+1))
-                                      unrolling_limit=0)
+                                      unrolling_limit=0,
+                                      # Taichi's control-flow-graph passes (store forwarding,
+                                      # dead stores) took 3/4 of the lanes kernel's compile
+                                      # (62 s against 15 s) for no speed: LLVM does the same
+                                      # on the IR (docs/performance.md, compile time)
+                                      cfg_optimization=False)
         if threads:
             kwargs["cpu_max_num_threads"] = int(threads)
         ti.init(arch=ti.cpu if arch == "cpu" else ti.cuda, **kwargs)
