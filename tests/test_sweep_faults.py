@@ -44,6 +44,10 @@ mode = "absolute"
 values = [0.006, 0.008]
 """
 NAMES = [f"shard-{i:06d}.parquet" for i in range(3)]
+# The interruption needs shards in more than one kernel launch (a launch's shards are
+# written one right after another): 1536 members in 3 shards of 512, launches of 2.
+LONG_SPEC = SPEC.replace("shard_members = 4", "shard_members = 512").replace(
+    "values = [0.9, 1.0, 1.1]", "lo = 0.9\nhi = 1.1\ncount = 384")
 
 
 def run(*args):
@@ -56,6 +60,17 @@ def reference(tmp_path_factory):
     root = tmp_path_factory.mktemp("faults")
     spec = root / "faults.toml"
     spec.write_text(SPEC)
+    res = run("sweep", spec, "--out", root / "ref")
+    assert res.exit_code == 0, res.output
+    return spec, root / "ref", read_members(root / "ref")
+
+
+@pytest.fixture(scope="module")
+def long_reference(tmp_path_factory):
+    """`reference` of LONG_SPEC."""
+    root = tmp_path_factory.mktemp("faults_long")
+    spec = root / "long.toml"
+    spec.write_text(LONG_SPEC)
     res = run("sweep", spec, "--out", root / "ref")
     assert res.exit_code == 0, res.output
     return spec, root / "ref", read_members(root / "ref")
@@ -222,9 +237,10 @@ def test_a_locked_folder_is_refused_naming_its_owner(reference, tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL],
                          ids=["ctrl-c", "sigterm", "sigkill"])
-def test_an_interrupted_sweep_resumes_to_the_uninterrupted_table(reference, tmp_path, sig):
-    """A real `vfensemble sweep` process signalled as soon as its first shard is on disk."""
-    spec, _, table = reference
+def test_an_interrupted_sweep_resumes_to_the_uninterrupted_table(long_reference, tmp_path, sig):
+    """A real `vfensemble sweep` process signalled as soon as its first shard is on disk
+    (the second launch is then running)."""
+    spec, _, table = long_reference
     folder = tmp_path / "sw"
     env = {**os.environ, "ENABLE_TAICHI_HEADER_PRINT": "0", "TI_SKIP_VERSION_CHECK": "ON"}
     # SIGINT at its default in the child, as at a terminal (pytest-xdist's workers ignore it,

@@ -49,6 +49,7 @@ from .shards import (
     SHARD_DIR,
     ShardDamage,
     check_shard,
+    encode_shard,
     extra_shard_files,
     shard_path,
     survey,
@@ -79,6 +80,7 @@ class ShardResult:
     # worker's.
     peak_rss_mb: float = 0.0
     worker: str = ""  # the process that ran it: host:pid
+    parquet: bytes = b""  # the shard's file (`encode_shard` of `table`)
 
 
 @lru_cache(maxsize=1)
@@ -189,12 +191,13 @@ def run_shards(spec: SweepSpec, indices: list[int], threads: int | None = None
                               res.diverged[sel])
         if prior is not None:
             table = _observe(spec, prior, indices[k], points, res.edges[sel], table)
-        return table
+        return table, encode_shard(spec, indices[k], table)
 
-    # The launch's shards are analysed side by side, one thread a core: numpy releases the
-    # GIL in its loops, and while the analysis runs the kernel's cores would otherwise
-    # idle (a Taichi launch holds the GIL, so the analysis cannot overlap the next launch).
-    # 4 shards of the main job: 1.4-1.8x faster than one after another on 2 cores.
+    # The launch's shards are analysed and encoded side by side, one thread a core: numpy
+    # and Arrow release the GIL in their loops, and while the analysis runs the kernel's
+    # cores would otherwise idle (a Taichi launch holds the GIL, so the analysis cannot
+    # overlap the next launch). 4 shards of the main job: 1.4-1.8x faster than one after
+    # another on 2 cores.
     _classifier()  # built once, before the threads share it
     t1 = time.perf_counter()
     workers = min(len(parts), threads or os.cpu_count() or 1)
@@ -204,10 +207,10 @@ def run_shards(spec: SweepSpec, indices: list[int], threads: int | None = None
     else:
         tables = [analyze(k) for k in range(len(parts))]
     analysis_s = time.perf_counter() - t1
-    for index, table in zip(indices, tables, strict=True):
+    for index, (table, parquet) in zip(indices, tables, strict=True):
         share = len(table) / len(ens)
         yield ShardResult(index, table, kernel_s * share, analysis_s * share, _peak_rss_mb(),
-                          f"{os.uname().nodename}:{os.getpid()}")
+                          f"{os.uname().nodename}:{os.getpid()}", parquet)
 
 
 LAUNCH_MEMBERS = 1024  # members per kernel launch on the local path (several shards)
@@ -439,7 +442,7 @@ def _run_prepared(spec: SweepSpec, out: Path, resume: bool,
         for res in execute(pending):
             t_io = time.perf_counter()
             try:
-                write_shard(out, spec, res.index, res.table)
+                write_shard(out, spec, res.index, res.parquet or res.table)
             except DiskFullError as exc:
                 raise DiskFullError(f"{exc}; the shards already written are kept, and "
                                     f"`{repair_command(out)}` finishes the sweep") from None

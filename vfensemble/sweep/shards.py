@@ -76,8 +76,10 @@ def content_checksum(table: Any) -> str:
     return h.hexdigest()
 
 
-def write_shard(out: str | Path, spec: SweepSpec, index: int, df: Any) -> Path:
-    """Write the member table `df` of shard `index` atomically, with its identity record."""
+def encode_shard(spec: SweepSpec, index: int, df: Any) -> bytes:
+    """The Parquet file of shard `index`'s member table `df` with its identity record, as
+    bytes: made where the shard is analysed (an analysis thread, a Dask worker), so the
+    process that writes the folder only writes."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -88,8 +90,16 @@ def write_shard(out: str | Path, spec: SweepSpec, index: int, df: Any) -> Path:
               "content_sha256": content_checksum(table)}
     meta = dict(table.schema.metadata or {})
     meta[META_KEY] = json.dumps(record).encode()
-    table = table.replace_schema_metadata(meta)
-    return write_atomic(shard_path(out, index), lambda p: pq.write_table(table, p))
+    sink = pa.BufferOutputStream()
+    pq.write_table(table.replace_schema_metadata(meta), sink)
+    return sink.getvalue().to_pybytes()
+
+
+def write_shard(out: str | Path, spec: SweepSpec, index: int, shard: Any) -> Path:
+    """Write shard `index` atomically: its member table (a DataFrame) or the bytes
+    `encode_shard` made of it."""
+    data = shard if isinstance(shard, bytes) else encode_shard(spec, index, shard)
+    return write_atomic(shard_path(out, index), lambda p: p.write_bytes(data))
 
 
 def check_shard(path: Path, spec: SweepSpec, index: int) -> Any:
