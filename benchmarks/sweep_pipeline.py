@@ -12,10 +12,10 @@ budget, results dropped) for the same number of RK4 steps per member:
   (the load drifts on a shared machine);
 - `launch`: bench's members (4096, 100 ms) in kernel launches of 256, 1024 and 4096
   members, interleaved `--repeats` times: what one launch per shard costs;
-- `paired`: the main job's sweep shard by shard against the bare kernel on the same
-  shards (`python -m vfensemble.sweep.bench`: each shard integrated bare, then run as the
-  sweep runs it, alternating), the comparison least disturbed by a load that changes
-  within seconds;
+- `paired`: the main job's sweep launch by launch against the bare kernel on the same
+  launches (`python -m vfensemble.sweep.bench`: each launch's shards integrated bare, then
+  run as the sweep runs them, alternating), the comparison least disturbed by a load that
+  changes within seconds;
 - `1e6`: 10^6 members (`benchmarks/specs/default_1e6.toml`) on a Dask LocalCluster of
   `--workers` processes, 1 thread each, each worker's memory limited (`--memory-limit`);
   bench probes before and after it, the peak RSS of this process and of every worker.

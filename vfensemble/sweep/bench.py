@@ -1,9 +1,11 @@
 """Measure a sweep against the bare kernel on the same members.
 
-`python -m vfensemble.sweep.bench SPEC.toml OUT` runs every shard of SPEC twice, alternating
-shard by shard so that a noisy shared machine loads both passes alike: once bare (members
-built, one kernel launch, results dropped) and once as the sweep does it (kernel, regimes,
-f0, asymmetry, classifier, atomic Parquet). Prints JSON: seconds of each and the overhead.
+`python -m vfensemble.sweep.bench SPEC.toml OUT` runs every launch of SPEC (`launch_shards`
+shards each, as a local sweep groups them) twice, alternating launch by launch so that a
+noisy shared machine loads both passes alike: once bare (members built, one kernel launch,
+results dropped) and once as the sweep does it (kernel, regimes, f0, asymmetry,
+classifier, Parquet encoded in the analysis threads, atomic writes). Prints JSON: seconds
+of each and the overhead.
 """
 
 from __future__ import annotations
@@ -14,19 +16,25 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .lock import folder_lock
 from .members import shard_members
-from .run import check_folder, prepare_folder, run_shard
+from .run import check_folder, launch_shards, prepare_folder, run_shards
 from .shards import write_shard
 from .spec import SweepSpec, load_spec
 
 
-def bare_shard(spec: SweepSpec, index: int) -> float:
-    """Seconds to build shard `index` and integrate it, nothing else."""
+def bare_launch(spec: SweepSpec, indices: list[int]) -> float:
+    """Seconds to build shards `indices` and integrate them in one launch, nothing else."""
+    from ..model.ensemble import Ensemble
     from ..run.simulate import iter_chunks
 
     t0 = time.perf_counter()
-    ens, _, _ = shard_members(spec, index)
+    parts = [shard_members(spec, i)[0] for i in indices]
+    ens = parts[0] if len(parts) == 1 else Ensemble(
+        np.concatenate([e.values for e in parts]), parts[0].n, parts[0].body, parts[0].aero,
+        [name for e in parts for name in e.names], validate=False)
     for _ in iter_chunks(ens, duration_ms=spec.duration_ms, dt_ms=spec.dt_ms,
                          fs_hz=spec.fs_hz, chunk_members=len(ens)):
         pass
@@ -37,23 +45,25 @@ def compare(spec: SweepSpec, out: str | Path) -> dict:
     from ..kernels import init
 
     init("cpu")
-    bare_shard(spec, 0)  # compile once, outside both clocks
-    run_shard(spec, 0)  # and import the analysis stack (pandas, scipy, the classifier) once
+    group = launch_shards(spec)
+    bare_launch(spec, [0])  # compile once, outside both clocks
+    list(run_shards(spec, [0]))  # and import the analysis stack once
     out = Path(out)
     check_folder(spec, out, resume=False)
     out.mkdir(parents=True, exist_ok=True)
     bare = full = 0.0
     with folder_lock(out):
         pending = prepare_folder(spec, out, resume=False).pending
-        for i in pending:
-            bare += bare_shard(spec, i)
+        for k in range(0, len(pending), group):
+            indices = pending[k:k + group]
+            bare += bare_launch(spec, indices)
             t0 = time.perf_counter()
-            res = run_shard(spec, i)
-            write_shard(out, spec, i, res.table)
+            for res in run_shards(spec, indices):
+                write_shard(out, spec, res.index, res.parquet)
             full += time.perf_counter() - t0
     return {"members": spec.members, "shards": len(pending), "shard_members": spec.shard_members,
-            "bare_kernel_s": bare, "sweep_s": full, "overhead": full / bare - 1.0,
-            "sweep_members_per_s": spec.members / full,
+            "shards_per_launch": group, "bare_kernel_s": bare, "sweep_s": full,
+            "overhead": full / bare - 1.0, "sweep_members_per_s": spec.members / full,
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 
 
