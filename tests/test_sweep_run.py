@@ -145,14 +145,14 @@ def test_a_lost_worker_shard_is_retried(tmp_path):
         while killed is None and time.monotonic() < deadline and thread.is_alive():
             busy = client.processing()  # worker address -> keys in progress
             for addr, keys in busy.items():
-                if any(str(k).startswith("vfensemble-shard") for k in keys):
+                if any(str(k).startswith("vfensemble-launch") for k in keys):
                     pid = client.run(os.getpid, workers=[addr])[addr]
                     os.kill(pid, signal.SIGKILL)
                     killed = addr
                     break
             time.sleep(0.05)
         thread.join(timeout=300)
-        assert killed is not None, "no shard was seen running"
+        assert killed is not None, "no launch was seen running"
         assert "error" not in done, done.get("error")
         assert done["summary"]["shards_run"] == 4
     finally:

@@ -156,6 +156,12 @@ def run_shard(spec: SweepSpec, index: int, threads: int | None = None) -> ShardR
     return res
 
 
+def run_launch(spec: SweepSpec, indices: list[int], threads: int | None = None
+               ) -> list[ShardResult]:
+    """`run_shards` as one list: a Dask task's result."""
+    return list(run_shards(spec, indices, threads))
+
+
 def run_shards(spec: SweepSpec, indices: list[int], threads: int | None = None
                ) -> Iterator[ShardResult]:
     """Simulate shards `indices` in one kernel launch, then analyze them side by side on
@@ -515,24 +521,29 @@ def _executor(spec: SweepSpec, workers: int | None, scheduler: str | None,
                                memory_limit=memory_limit)
         client = Client(cluster)
 
-    def submit(i: int):
-        # retries: a shard whose worker died is resubmitted to another worker.
-        return client.submit(run_shard, spec, i, per_worker, retries=DASK_RETRIES,
-                             pure=False, key=f"vfensemble-shard-{spec.fingerprint[:12]}-{i}")
+    # A task is a launch of `launch_shards` shards, as on the local path: a worker's kernel
+    # then runs 1024-member launches instead of one per 256-member shard.
+    group = launch_shards(spec)
+
+    def submit(indices: list[int]):
+        # retries: a launch whose worker died is resubmitted to another worker.
+        return client.submit(run_launch, spec, indices, per_worker, retries=DASK_RETRIES,
+                             pure=False, key=f"vfensemble-launch-{spec.fingerprint[:12]}-"
+                                             f"{indices[0]}-{indices[-1]}")
 
     def execute(pending: list[int]) -> Iterator[ShardResult]:
-        # A bounded window of shards in flight, each future dropped once its table is
-        # here: the cluster holds a few shards' results whatever the sweep's size.
+        # A bounded window of launches in flight, each future dropped once its tables are
+        # here: the cluster holds a few launches' results whatever the sweep's size.
         window = IN_FLIGHT_PER_WORKER * max(1, sum(client.nthreads().values()))
-        todo = iter(pending)
-        running = as_completed([submit(i) for i in itertools.islice(todo, window)])
+        todo = (pending[k:k + group] for k in range(0, len(pending), group))
+        running = as_completed([submit(g) for g in itertools.islice(todo, window)])
         for fut in running:
-            res = fut.result()
+            results = fut.result()
             fut.release()
             nxt = next(todo, None)
             if nxt is not None:
                 running.add(submit(nxt))
-            yield res
+            yield from results
 
     try:
         yield execute
