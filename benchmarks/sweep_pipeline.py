@@ -99,7 +99,7 @@ def warm(spec: SweepSpec, work: Path) -> None:
     time_taichi(1, 5.0, spec.dt_ms, 2000.0)
     res = run_shard(spec, 0)
     (work / "warm" / "shards").mkdir(parents=True, exist_ok=True)
-    write_shard(work / "warm", spec, 0, res.table)
+    write_shard(work / "warm", 0, res.parquet)
 
 
 def case_default(spec: SweepSpec, work: Path, repeats: int) -> dict[str, Any]:

@@ -54,26 +54,24 @@ def run(*args):
     return CliRunner().invoke(app, [str(a) for a in args], env=ENV)
 
 
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """An uninterrupted sweep: (spec file, folder, member table)."""
-    root = tmp_path_factory.mktemp("faults")
-    spec = root / "faults.toml"
-    spec.write_text(SPEC)
+def _uninterrupted(tmp_path_factory, name: str, text: str):
+    """An uninterrupted sweep of spec `text`: (spec file, folder, member table)."""
+    root = tmp_path_factory.mktemp(name)
+    spec = root / f"{name}.toml"
+    spec.write_text(text)
     res = run("sweep", spec, "--out", root / "ref")
     assert res.exit_code == 0, res.output
     return spec, root / "ref", read_members(root / "ref")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    return _uninterrupted(tmp_path_factory, "faults", SPEC)
 
 
 @pytest.fixture(scope="module")
 def long_reference(tmp_path_factory):
-    """`reference` of LONG_SPEC."""
-    root = tmp_path_factory.mktemp("faults_long")
-    spec = root / "long.toml"
-    spec.write_text(LONG_SPEC)
-    res = run("sweep", spec, "--out", root / "ref")
-    assert res.exit_code == 0, res.output
-    return spec, root / "ref", read_members(root / "ref")
+    return _uninterrupted(tmp_path_factory, "faults_long", LONG_SPEC)
 
 
 def _truncated(shards):

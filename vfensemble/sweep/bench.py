@@ -16,10 +16,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from .lock import folder_lock
-from .members import shard_members
+from .members import joined, shard_members
 from .run import check_folder, launch_shards, prepare_folder, run_shards
 from .shards import write_shard
 from .spec import SweepSpec, load_spec
@@ -27,14 +25,10 @@ from .spec import SweepSpec, load_spec
 
 def bare_launch(spec: SweepSpec, indices: list[int]) -> float:
     """Seconds to build shards `indices` and integrate them in one launch, nothing else."""
-    from ..model.ensemble import Ensemble
     from ..run.simulate import iter_chunks
 
     t0 = time.perf_counter()
-    parts = [shard_members(spec, i)[0] for i in indices]
-    ens = parts[0] if len(parts) == 1 else Ensemble(
-        np.concatenate([e.values for e in parts]), parts[0].n, parts[0].body, parts[0].aero,
-        [name for e in parts for name in e.names], validate=False)
+    ens = joined([shard_members(spec, i)[0] for i in indices])
     for _ in iter_chunks(ens, duration_ms=spec.duration_ms, dt_ms=spec.dt_ms,
                          fs_hz=spec.fs_hz, chunk_members=len(ens)):
         pass
@@ -59,7 +53,7 @@ def compare(spec: SweepSpec, out: str | Path) -> dict:
             bare += bare_launch(spec, indices)
             t0 = time.perf_counter()
             for res in run_shards(spec, indices):
-                write_shard(out, spec, res.index, res.parquet)
+                write_shard(out, res.index, res.parquet)
             full += time.perf_counter() - t0
     return {"members": spec.members, "shards": len(pending), "shard_members": spec.shard_members,
             "shards_per_launch": group, "bare_kernel_s": bare, "sweep_s": full,

@@ -85,6 +85,16 @@ PRIOR_COLUMNS = ("shape_subject", "fold_side", "fold_log_m", "fold_log_k", "grad
                  "start_ms")
 
 
+def joined(ensembles: list[Ensemble]) -> Ensemble:
+    """The members of `ensembles` (one model) as one ensemble, in order: several shards in
+    one kernel launch."""
+    if len(ensembles) == 1:
+        return ensembles[0]
+    first = ensembles[0]
+    return Ensemble(np.concatenate([e.values for e in ensembles]), first.n, first.body,
+                    first.aero, [name for e in ensembles for name in e.names], validate=False)
+
+
 def prior_members(spec: SweepSpec, index: int) -> tuple[Ensemble, np.ndarray, np.ndarray]:
     """Shard `index` of a prior sweep: (ensemble, drawn values (M, len(PRIOR_COLUMNS)),
     member ids): the draws of `default_rng([seed, index])`, the same on any machine."""

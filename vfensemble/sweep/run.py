@@ -43,7 +43,7 @@ from ..errors import DiskFullError, VfError
 from ..io import write_json_atomic
 from .heap import keep_freed_memory
 from .lock import folder_lock, lock_holder, locked
-from .members import shard_members
+from .members import joined, shard_members
 from .shards import (
     SHARD_COLUMNS,
     SHARD_DIR,
@@ -74,13 +74,13 @@ class SweepError(VfError, RuntimeError):
 class ShardResult:
     index: int
     table: Any  # pandas.DataFrame, one row per member
+    parquet: bytes  # the shard's file (`encode_shard` of `table`)
     kernel_s: float
     analysis_s: float
     # The peak resident memory of the process that ran it so far (MB): on a cluster, a
     # worker's.
     peak_rss_mb: float = 0.0
     worker: str = ""  # the process that ran it: host:pid
-    parquet: bytes = b""  # the shard's file (`encode_shard` of `table`)
 
 
 @lru_cache(maxsize=1)
@@ -171,16 +171,13 @@ def run_shards(spec: SweepSpec, indices: list[int], threads: int | None = None
     result's `kernel_s` and `analysis_s` are its members' share of the launch's and of the
     analysis' wall time."""
     from ..kernels import init, initialized
-    from ..model.ensemble import Ensemble
     from ..run.simulate import iter_chunks
 
     if initialized() is None:
         init("cpu", threads)
     keep_freed_memory()  # the shard's temporaries reuse memory instead of faulting it in
     parts = [shard_members(spec, i) for i in indices]
-    ens = parts[0][0] if len(parts) == 1 else Ensemble(
-        np.concatenate([e.values for e, _, _ in parts]), parts[0][0].n, parts[0][0].body,
-        parts[0][0].aero, [name for e, _, _ in parts for name in e.names], validate=False)
+    ens = joined([e for e, _, _ in parts])
     prior = spec.load_prior() if spec.sampling == "prior" else None
     over = prior.camera.oversample if prior is not None else 1
     t0 = time.perf_counter()
@@ -215,8 +212,8 @@ def run_shards(spec: SweepSpec, indices: list[int], threads: int | None = None
     analysis_s = time.perf_counter() - t1
     for index, (table, parquet) in zip(indices, tables, strict=True):
         share = len(table) / len(ens)
-        yield ShardResult(index, table, kernel_s * share, analysis_s * share, _peak_rss_mb(),
-                          f"{os.uname().nodename}:{os.getpid()}", parquet)
+        yield ShardResult(index, table, parquet, kernel_s * share, analysis_s * share,
+                          _peak_rss_mb(), f"{os.uname().nodename}:{os.getpid()}")
 
 
 LAUNCH_MEMBERS = 1024  # members per kernel launch on the local path (several shards)
@@ -448,7 +445,7 @@ def _run_prepared(spec: SweepSpec, out: Path, resume: bool,
         for res in execute(pending):
             t_io = time.perf_counter()
             try:
-                write_shard(out, spec, res.index, res.parquet or res.table)
+                write_shard(out, res.index, res.parquet)
             except DiskFullError as exc:
                 raise DiskFullError(f"{exc}; the shards already written are kept, and "
                                     f"`{repair_command(out)}` finishes the sweep") from None

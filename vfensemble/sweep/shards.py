@@ -95,11 +95,9 @@ def encode_shard(spec: SweepSpec, index: int, df: Any) -> bytes:
     return sink.getvalue().to_pybytes()
 
 
-def write_shard(out: str | Path, spec: SweepSpec, index: int, shard: Any) -> Path:
-    """Write shard `index` atomically: its member table (a DataFrame) or the bytes
-    `encode_shard` made of it."""
-    data = shard if isinstance(shard, bytes) else encode_shard(spec, index, shard)
-    return write_atomic(shard_path(out, index), lambda p: p.write_bytes(data))
+def write_shard(out: str | Path, index: int, parquet: bytes) -> Path:
+    """Write shard `index`'s file (`encode_shard`'s bytes) atomically."""
+    return write_atomic(shard_path(out, index), lambda p: p.write_bytes(parquet))
 
 
 def check_shard(path: Path, spec: SweepSpec, index: int) -> Any:
