@@ -56,10 +56,18 @@ def load_bank(name: str = "population") -> Bank:
 
 
 def regenerate(bank: Bank, ids: np.ndarray):
-    """(Ensemble, latent arrays) of training members `ids`, drawn again from the prior."""
-    import pandas as pd
-
+    """(Ensemble, latent arrays, prior) of training members `ids`, drawn again from the
+    prior."""
     from ..model.ensemble import Ensemble
+
+    draws, prior = member_draws(bank, ids)
+    df, lat = prior.build(draws)
+    return Ensemble.from_factors(df, where="posterior check"), lat, prior
+
+
+def member_draws(bank: Bank, ids: np.ndarray):
+    """(the random numbers of `Prior.draws`, the prior) behind training members `ids`,
+    in the order of `ids`' shards (ids sorted within a shard's order)."""
     from .prior import load_prior
 
     prior = load_prior(bank.meta["prior"])
@@ -70,16 +78,13 @@ def regenerate(bank: Bank, ids: np.ndarray):
                         f"training sweep drew from (sha256 differs); retrain "
                         f"(tools/train_posterior.py)")
     size, seed, total = (int(bank.meta[k]) for k in ("shard_members", "seed", "members"))
-    rows, lats = [], []
+    parts = []
     for s in np.unique(ids // size):
         n = min(size, total - s * size)
-        df, lat = prior.sample(n, np.random.default_rng([seed, int(s)]))
+        d = prior.draws(n, np.random.default_rng([seed, int(s)]))
         pick = ids[ids // size == s] - s * size
-        rows.append(df.iloc[pick])
-        lats.append({k: v[pick] for k, v in lat.items()})
-    df = pd.concat(rows, ignore_index=True)
-    lat = {k: np.concatenate([x[k] for x in lats]) for k in lats[0]}
-    return Ensemble.from_factors(df, where="posterior check"), lat, prior
+        parts.append({k: v[pick] for k, v in d.items()})
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}, prior
 
 
 def predictive_check(frames: np.ndarray | None, est: Estimator, bank: Bank | None = None,

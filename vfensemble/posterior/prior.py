@@ -76,52 +76,79 @@ class Prior:
     def sample(self, n: int, rng: np.random.Generator) -> tuple[Any, dict[str, np.ndarray]]:
         """n draws: (factor rows as a DataFrame for `Ensemble.from_factors`, the latent
         draws and camera settings as arrays (n,))."""
+        return self.build(self.draws(n, rng))
+
+    def draws(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """The random numbers behind n draws, in the order `rng` yields them (so that a
+        training member is regenerated from its id): `build` turns them into rows.
+
+        levels (n, 8) log units; subject (n,) index of the Appendix A shape; shape_m,
+        shape_k, shape_kappa_s (n, 3) and shape_kappa (n, 4) log noise; fold_u, grad_u
+        (n,) uniforms choosing the mixtures' large spread, fold_z, grad_z (n, 2) standard
+        normals (log m, log k); side (n,) the scaled fold; seg_u (n,) uniform choosing
+        whether one segment differs, seg_fold, seg_seg (n,) which, seg_m, seg_k (n,) its
+        log factors; d_lo (n, 2, 3) cm rest-position noise; log_glottal_px, start_ms (n,).
+        """
+        d: dict[str, np.ndarray] = {
+            "levels": rng.multivariate_normal(self.level_mean, self.level_cov, size=n,
+                                              method="cholesky"),
+            "subject": rng.integers(0, self.shapes["m"].shape[0], n)}
+        for f in ("m", "k", "kappa_s", "kappa"):
+            d[f"shape_{f}"] = rng.normal(0.0, self.shape[f"{f}_log_sd"],
+                                         (n, self.shapes[f].shape[1]))
+        d["fold_u"], d["fold_z"] = rng.random(n), rng.standard_normal((n, 2))
+        d["side"] = rng.integers(0, 2, n)
+        d["grad_u"], d["grad_z"] = rng.random(n), rng.standard_normal((n, 2))
+        d["seg_u"] = rng.random(n)
+        d["seg_fold"], d["seg_seg"] = rng.integers(0, 2, n), rng.integers(0, N_SEG, n)
+        d["seg_m"] = rng.normal(0.0, self.segment["m_log_sd"], n)
+        d["seg_k"] = rng.normal(0.0, self.segment["k_log_sd"], n)
+        d["d_lo"] = rng.normal(0.0, self.d_lo_sd_cm, (n, 2, N_SEG))
+        lo_px, hi_px = self.camera.glottal_px
+        d["log_glottal_px"] = rng.uniform(np.log(lo_px), np.log(hi_px), n)
+        d["start_ms"] = rng.uniform(*self.camera.start_ms, n)
+        return d
+
+    def build(self, d: dict[str, np.ndarray]) -> tuple[Any, dict[str, np.ndarray]]:
+        """(factor rows, latent draws and camera settings) of the random numbers `d`
+        (`draws`; module docstring)."""
         import pandas as pd
 
-        lv = rng.multivariate_normal(self.level_mean, self.level_cov, size=n,
-                                     method="cholesky")  # (n, 8)
-        lat: dict[str, np.ndarray] = {}
-        # The symmetric shape along the glottis of one Appendix A set (drawn uniformly),
-        # the same on both folds, with log-normal noise per segment / link.
-        subj = rng.integers(0, self.shapes["m"].shape[0], n)
-        sh = {f: self.shapes[f][subj] + rng.normal(0.0, self.shape[f"{f}_log_sd"],
-                                                   self.shapes[f][subj].shape)
+        lv, subj = d["levels"], d["subject"]
+        n = len(subj)
+        # The symmetric shape along the glottis of one Appendix A set, the same on both
+        # folds, with log-normal noise per segment / link.
+        sh = {f: self.shapes[f][subj] + d[f"shape_{f}"]
               for f in ("m", "k", "kappa_s", "kappa")}
         log_m = np.repeat((lv[:, 0, None] + sh["m"])[:, None, :], 2, axis=1)  # (n, 2, 3)
         log_k = np.repeat((lv[:, 1, None] + sh["k"])[:, None, :], 2, axis=1)
         log_ks = lv[:, 2, None] + sh["kappa_s"]  # (n, 3)
         link = sh["kappa"]  # (n, 4) around the level
 
-        def mixture(part: dict[str, float], size: tuple[int, ...]) -> np.ndarray:
-            large = rng.random(size[0]) < part["p_large"]
-            sd = np.where(large, part["large_log_sd"], part["small_log_sd"])
-            return rng.standard_normal(size) * sd.reshape((-1,) + (1,) * (len(size) - 1))
+        def mixture(part: dict[str, float], u: np.ndarray, z: np.ndarray) -> np.ndarray:
+            sd = np.where(u < part["p_large"], part["large_log_sd"], part["small_log_sd"])
+            return z * sd[:, None]
 
         # A whole fold scaled (the fold drawn at random).
-        fold_mk = mixture(self.fold, (n, 2))
-        side = rng.integers(0, 2, n)
+        fold_mk = mixture(self.fold, d["fold_u"], d["fold_z"])
+        side = d["side"]
         rows = np.arange(n)
         log_m[rows, side] += fold_mk[:, 0, None]
         log_k[rows, side] += fold_mk[:, 1, None]
         # An anterior/posterior gradient on both folds: segment i x g^(i/(n-1) - 1/2).
-        grad = mixture(self.gradient, (n, 2))
+        grad = mixture(self.gradient, d["grad_u"], d["grad_z"])
         expo = np.arange(N_SEG) / (N_SEG - 1) - 0.5
         log_m += grad[:, 0, None, None] * expo
         log_k += grad[:, 1, None, None] * expo
         # One segment of one fold heavier or laxer.
-        has = rng.random(n) < self.segment["p"]
-        s_fold = rng.integers(0, 2, n)
-        s_seg = rng.integers(0, N_SEG, n)
-        s_m = np.where(has, rng.normal(0.0, self.segment["m_log_sd"], n), 0.0)
-        s_k = np.where(has, rng.normal(0.0, self.segment["k_log_sd"], n), 0.0)
-        log_m[rows, s_fold, s_seg] += s_m
-        log_k[rows, s_fold, s_seg] += s_k
-        d_lo = (self.shapes["d_lo"][subj][:, None, :]
-                + rng.normal(0.0, self.d_lo_sd_cm, (n, 2, N_SEG)))
-        lo_px, hi_px = self.camera.glottal_px
-        cam = {"glottal_px": np.exp(rng.uniform(np.log(lo_px), np.log(hi_px), n)),
-               "noise_px": np.full(n, self.camera.noise_px),
-               "start_ms": rng.uniform(*self.camera.start_ms, n)}
+        has = d["seg_u"] < self.segment["p"]
+        s_m = np.where(has, d["seg_m"], 0.0)
+        s_k = np.where(has, d["seg_k"], 0.0)
+        log_m[rows, d["seg_fold"], d["seg_seg"]] += s_m
+        log_k[rows, d["seg_fold"], d["seg_seg"]] += s_k
+        d_lo = self.shapes["d_lo"][subj][:, None, :] + d["d_lo"]
+        cam = {"glottal_px": np.exp(d["log_glottal_px"]),
+               "noise_px": np.full(n, self.camera.noise_px), "start_ms": d["start_ms"]}
         cols: dict[str, np.ndarray] = {}
         for f, fk in enumerate(FOLD_KEYS):
             for i in range(N_SEG):
@@ -136,11 +163,11 @@ class Prior:
         cols["zeta_open"] = np.exp(lv[:, 5])
         cols["zeta_closed"] = np.exp(lv[:, 6])
         cols["Ps"] = np.exp(lv[:, 7])
-        lat.update({"shape_subject": subj.astype(np.float64),
-                    "fold_side": side.astype(np.float64), "fold_log_m": fold_mk[:, 0],
-                    "fold_log_k": fold_mk[:, 1], "grad_log_m": grad[:, 0],
-                    "grad_log_k": grad[:, 1], "seg_log_m": s_m, "seg_log_k": s_k,
-                    "Ps": cols["Ps"], **cam})
+        lat = {"shape_subject": subj.astype(np.float64),
+               "fold_side": side.astype(np.float64), "fold_log_m": fold_mk[:, 0],
+               "fold_log_k": fold_mk[:, 1], "grad_log_m": grad[:, 0],
+               "grad_log_k": grad[:, 1], "seg_log_m": s_m, "seg_log_k": s_k,
+               "Ps": cols["Ps"], **cam}
         return pd.DataFrame(cols), lat
 
     def ensemble(self, n: int, rng: np.random.Generator):
