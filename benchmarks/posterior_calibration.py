@@ -282,6 +282,8 @@ def main() -> None:
     ap.add_argument("--check-patients", type=int, default=0,
                     help="only run the predictive check on the first N held-out patients "
                          "(its false-alarm rate) and add it to an existing --json")
+    ap.add_argument("--estimator", default="population",
+                    help="a shipped estimator's name or a candidate's .npz (its .json beside)")
     ap.add_argument("--markdown", action="store_true",
                     help="print the docs tables of an existing --json and stop")
     args = ap.parse_args()
@@ -294,7 +296,7 @@ def main() -> None:
         write_json_atomic(args.json, res)
         print(json.dumps(res["predictive_check_heldout"], indent=1))
         return
-    est = load_estimator()
+    est = load_estimator(args.estimator)
     df, sweep_s = heldout(args.heldout)
     ok = df["sustained"].to_numpy() & np.isfinite(df[list(FEATURES)].to_numpy()).all(axis=1)
     sub = df[ok]
