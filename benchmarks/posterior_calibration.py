@@ -35,11 +35,11 @@ SBC_BINS = 20
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def heldout(path: Path):
+def heldout(path: Path, spec_path: Path = ROOT / "benchmarks/specs/population_heldout.toml"):
     from vfensemble.sweep.run import read_members, run_sweep
     from vfensemble.sweep.spec import load_spec
 
-    spec = load_spec(ROOT / "benchmarks" / "specs" / "population_heldout.toml")
+    spec = load_spec(spec_path)
     t0 = time.perf_counter()
     if not (path / "sweep.json").exists():
         run_sweep(spec, path, resume=path.exists(), progress=False)
@@ -284,6 +284,9 @@ def main() -> None:
                          "(its false-alarm rate) and add it to an existing --json")
     ap.add_argument("--estimator", default="population",
                     help="a shipped estimator's name or a candidate's .npz (its .json beside)")
+    ap.add_argument("--heldout-spec", type=Path,
+                    default=ROOT / "benchmarks/specs/population_heldout.toml",
+                    help="the held-out patients' sweep (the estimator's prior, another seed)")
     ap.add_argument("--markdown", action="store_true",
                     help="print the docs tables of an existing --json and stop")
     args = ap.parse_args()
@@ -297,7 +300,7 @@ def main() -> None:
         print(json.dumps(res["predictive_check_heldout"], indent=1))
         return
     est = load_estimator(args.estimator)
-    df, sweep_s = heldout(args.heldout)
+    df, sweep_s = heldout(args.heldout, args.heldout_spec)
     ok = df["sustained"].to_numpy() & np.isfinite(df[list(FEATURES)].to_numpy()).all(axis=1)
     sub = df[ok]
     feats = sub[list(FEATURES)].to_numpy(dtype=np.float64)
@@ -323,7 +326,7 @@ def main() -> None:
                           "Q_ap": float(np.nanmean(ev[f"w_ap_{lv}"]))} for lv in LEVELS}
     res = {"heldout": {"patients": n, "members": int(len(df)),
                        "sustained_fraction": float(df["sustained"].mean()),
-                       "spec": "benchmarks/specs/population_heldout.toml",
+                       "spec": str(args.heldout_spec.resolve().relative_to(ROOT)),
                        "sweep_s_if_run": sweep_s},
            "estimator": {k: est.meta[k] for k in ("name", "prior", "training_rows",
                                                    "sweep_members", "sustained_fraction",

@@ -53,6 +53,27 @@ def test_prior_toml_errors_name_file_and_field(tmp_path):
         load_prior(str(p))
     with pytest.raises(SpecError, match="no shipped prior"):
         load_prior("nonexistent")
+    good = (PRIORS_DIR / "population.toml").read_text()
+    p.write_text(good.replace('source = "appendix_a_symmetrized"', 'source = "mirror"'))
+    with pytest.raises(SpecError, match=r"\[shape\] source = 'mirror'; supported: "
+                                        r"'appendix_a_symmetrized', 'appendix_a'"):
+        load_prior(str(p))
+
+
+def test_the_shape_source_keeps_or_averages_each_sets_folds(tmp_path):
+    from vfensemble.posterior.prior import PRIORS_DIR
+
+    sym = load_prior("population")
+    text = (PRIORS_DIR / "population.toml").read_text()
+    p = tmp_path / "per_fold.toml"
+    p.write_text(text.replace('source = "appendix_a_symmetrized"', 'source = "appendix_a"'))
+    per = load_prior(str(p))
+    for f in ("m", "k", "kappa_s", "kappa", "d_lo"):
+        assert np.array_equal(sym.shapes[f][:, 0], sym.shapes[f][:, 1])
+        np.testing.assert_allclose(per.shapes[f].mean(axis=1), sym.shapes[f][:, 0],
+                                   atol=1e-12)
+    # The paralysis sets' folds differ: per fold, their left/right pattern is kept.
+    assert np.abs(per.shapes["k"][:, 0] - per.shapes["k"][:, 1]).max() > 0.1
 
 
 def test_camera_quantizes_to_the_pixel_and_starts_where_drawn():

@@ -6,6 +6,11 @@ reading of `Ensemble.from_factors`) plus the camera's settings for that patient,
 member is reproducible from (seed, member id) alone: shard s of a sweep draws from
 `numpy.random.default_rng([seed, s])`.
 
+The shape along the glottis is one of the 14 Appendix A sets' (TOML `[shape] source`):
+both folds that set's fold mean (`appendix_a_symmetrized`, the shipped prior) or each fold
+its own (`appendix_a`, which keeps the sets' left/right patterns; docs/posterior.md,
+section 5).
+
 Class-free, not class-conditional: the class of a patient is the plane classifier's label
 at its (Q_lr, Q_ap) (thesis eqs. 5.11-5.14), and no lesion base rates of an unselected
 population are known; a class-conditional prior would put the thesis cohort's 4/2/4/4
@@ -28,6 +33,8 @@ PRIORS_DIR = Path(__file__).resolve().parent.parent / "data" / "priors"
 #: Per-subject level variables (log of the mean factor; Ps absolute), in this order.
 LEVELS = ("m", "k", "kappa_s", "kappa", "c", "zeta_open", "zeta_closed", "Ps")
 N_SEG = 3
+#: [shape] source: the 14 sets' shapes along the glottis per fold, or both folds their mean.
+SHAPE_SOURCES = ("appendix_a_symmetrized", "appendix_a")
 #: Camera columns of a draw (`Prior.sample`): glottal length (px), noise (px), first frame (ms).
 CAMERA_COLUMNS = ("glottal_px", "noise_px", "start_ms")
 
@@ -67,7 +74,7 @@ class Prior:
     fold: dict[str, float]
     gradient: dict[str, float]
     segment: dict[str, float]
-    shapes: dict[str, np.ndarray]  # symmetrized Appendix A shapes, (14, 3) or (14, 4)
+    shapes: dict[str, np.ndarray]  # Appendix A shapes per fold, (14, 2, 3) or (14, 2, 4)
     d_offset_cm: np.ndarray  # (3,) d_up - d_lo per segment (the table's median)
     d_lo_sd_cm: float
     camera: Camera
@@ -95,7 +102,7 @@ class Prior:
             "subject": rng.integers(0, self.shapes["m"].shape[0], n)}
         for f in ("m", "k", "kappa_s", "kappa"):
             d[f"shape_{f}"] = rng.normal(0.0, self.shape[f"{f}_log_sd"],
-                                         (n, self.shapes[f].shape[1]))
+                                         (n, self.shapes[f].shape[-1]))
         d["fold_u"], d["fold_z"] = rng.random(n), rng.standard_normal((n, 2))
         d["side"] = rng.integers(0, 2, n)
         d["grad_u"], d["grad_z"] = rng.random(n), rng.standard_normal((n, 2))
@@ -116,14 +123,14 @@ class Prior:
 
         lv, subj = d["levels"], d["subject"]
         n = len(subj)
-        # The symmetric shape along the glottis of one Appendix A set, the same on both
-        # folds, with log-normal noise per segment / link.
-        sh = {f: self.shapes[f][subj] + d[f"shape_{f}"]
+        # The shape along the glottis of one Appendix A set (per fold, or symmetrized),
+        # with log-normal noise per segment / link, the same on both folds.
+        sh = {f: self.shapes[f][subj] + d[f"shape_{f}"][:, None, :]
               for f in ("m", "k", "kappa_s", "kappa")}
-        log_m = np.repeat((lv[:, 0, None] + sh["m"])[:, None, :], 2, axis=1)  # (n, 2, 3)
-        log_k = np.repeat((lv[:, 1, None] + sh["k"])[:, None, :], 2, axis=1)
-        log_ks = lv[:, 2, None] + sh["kappa_s"]  # (n, 3)
-        link = sh["kappa"]  # (n, 4) around the level
+        log_m = lv[:, 0, None, None] + sh["m"]  # (n, 2, 3)
+        log_k = lv[:, 1, None, None] + sh["k"]
+        log_ks = lv[:, 2, None, None] + sh["kappa_s"]  # (n, 2, 3)
+        link = sh["kappa"]  # (n, 2, 4) around the level
 
         def mixture(part: dict[str, float], u: np.ndarray, z: np.ndarray) -> np.ndarray:
             sd = np.where(u < part["p_large"], part["large_log_sd"], part["small_log_sd"])
@@ -146,7 +153,7 @@ class Prior:
         s_k = np.where(has, d["seg_k"], 0.0)
         log_m[rows, d["seg_fold"], d["seg_seg"]] += s_m
         log_k[rows, d["seg_fold"], d["seg_seg"]] += s_k
-        d_lo = self.shapes["d_lo"][subj][:, None, :] + d["d_lo"]
+        d_lo = self.shapes["d_lo"][subj] + d["d_lo"]
         cam = {"glottal_px": np.exp(d["log_glottal_px"]),
                "noise_px": np.full(n, self.camera.noise_px), "start_ms": d["start_ms"]}
         cols: dict[str, np.ndarray] = {}
@@ -154,11 +161,11 @@ class Prior:
             for i in range(N_SEG):
                 cols[f"m_{fk}_{i + 1}"] = np.exp(log_m[:, f, i])
                 cols[f"k_{fk}_{i + 1}"] = np.exp(log_k[:, f, i])
-                cols[f"kappa_s_{fk}_{i + 1}"] = np.exp(log_ks[:, i])
+                cols[f"kappa_s_{fk}_{i + 1}"] = np.exp(log_ks[:, f, i])
                 cols[f"d_{fk}_lo_{i + 1}"] = d_lo[:, f, i]
                 cols[f"d_{fk}_up_{i + 1}"] = d_lo[:, f, i] + self.d_offset_cm[i]
             for j in range(N_SEG + 1):
-                cols[f"kappa_{fk}_{j + 1}"] = np.exp(lv[:, 3] + link[:, j])
+                cols[f"kappa_{fk}_{j + 1}"] = np.exp(lv[:, 3] + link[:, f, j])
         cols["c"] = np.exp(lv[:, 4])
         cols["zeta_open"] = np.exp(lv[:, 5])
         cols["zeta_closed"] = np.exp(lv[:, 6])
@@ -243,12 +250,6 @@ def load_prior(name: str = "population") -> Prior:
             cols = [f]
         per.append(np.log(df[cols].to_numpy(dtype=np.float64)).mean(axis=1))
     x = np.stack(per, axis=1)  # (14, 8)
-    shapes = {}
-    for j, f in enumerate(("m", "k", "kappa_s", "kappa")):
-        count = N_SEG + 1 if f == "kappa" else N_SEG
-        a = np.log(np.stack([df[[f"{f}_{fk}_{i}" for i in range(1, count + 1)]].to_numpy(
-            dtype=np.float64) for fk in FOLD_KEYS], axis=1))  # (14, 2, count)
-        shapes[f] = a.mean(axis=1) - x[:, j, None]  # fold mean, less the level
     mean = x.mean(axis=0)
     cov = np.cov(x, rowvar=False) * widen ** 2 + np.eye(len(LEVELS)) * ridge ** 2
     d_lo = np.stack([df[[f"d_{fk}_lo_{i}" for i in range(1, N_SEG + 1)]].to_numpy()
@@ -257,12 +258,24 @@ def load_prior(name: str = "population") -> Prior:
                      for fk in FOLD_KEYS], axis=1)
     sh, fo, gr, sg = (table(k) for k in ("shape", "asymmetry.fold", "asymmetry.gradient",
                                          "asymmetry.segment"))
-    if sh.get("source") != "appendix_a_symmetrized":
-        raise SpecError(f"{where}: [shape] source = {sh.get('source')!r}; supported: "
-                        f"'appendix_a_symmetrized'")
+    source = sh.get("source")
+    if source not in SHAPE_SOURCES:
+        raise SpecError(f"{where}: [shape] source = {source!r}; supported: "
+                        f"{', '.join(repr(v) for v in SHAPE_SOURCES)}")
+
+    def per_fold(v: np.ndarray) -> np.ndarray:  # (14, 2, count)
+        if source == "appendix_a":
+            return v
+        return np.repeat(v.mean(axis=1, keepdims=True), 2, axis=1)  # the folds' mean
+
+    shapes = {"d_lo": per_fold(d_lo)}
+    for j, f in enumerate(("m", "k", "kappa_s", "kappa")):
+        count = N_SEG + 1 if f == "kappa" else N_SEG
+        a = np.log(np.stack([df[[f"{f}_{fk}_{i}" for i in range(1, count + 1)]].to_numpy(
+            dtype=np.float64) for fk in FOLD_KEYS], axis=1))  # (14, 2, count)
+        shapes[f] = per_fold(a) - x[:, j, None, None]  # less the level
     shape = {k: num(sh, k, "shape", 0.0, 2.0) for k in ("m_log_sd", "k_log_sd",
                                                         "kappa_s_log_sd", "kappa_log_sd")}
-    shapes["d_lo"] = d_lo.mean(axis=1)  # (14, 3) fold mean per segment
 
     def mix(t: dict[str, Any], sect: str) -> dict[str, float]:
         return {"small_log_sd": num(t, "small_log_sd", sect, 0.0, 2.0),
