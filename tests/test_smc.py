@@ -40,7 +40,7 @@ def test_the_pixel_is_read_off_a_quantized_waveform_and_others_are_refused():
 def test_laplace_onset_integral_matches_brute_force_and_finds_the_onset():
     t0 = 43.217
     y = camera(t0)
-    onset = (20.0, 80.0)
+    onset = (38.0, 52.0)  # two periods: two minima of the misfit
     t = np.arange(int(340 * EDGES_FS / 1000)) * 1000.0 / EDGES_FS
     lik = edge_log_likelihood(np.stack([edges(t), edges(t, 152.0)]), EDGES_FS, y, FS,
                               PX, 1.0, onset)
@@ -55,9 +55,10 @@ def test_laplace_onset_integral_matches_brute_force_and_finds_the_onset():
     var = PX ** 2 * (1 + ROUNDING_VAR_PX2)
     grid = np.arange(onset[0], onset[1], 0.0005)
     k = np.arange(512) * 1000.0 / FS
-    sse = np.array([((y - edges(g + k)) ** 2).sum() for g in grid])
+    sse = np.concatenate([((y - edges((g[:, None] + k).ravel()).reshape(len(g), 512, 6))
+                           ** 2).sum(axis=(1, 2)) for g in np.array_split(grid, 14)])
     a = -sse / (2 * var)
-    brute = (a.max() + np.log(np.exp(a - a.max()).sum() * 0.0005) - np.log(60.0)
+    brute = (a.max() + np.log(np.exp(a - a.max()).sum() * 0.0005) - np.log(14.0)
              - 0.5 * y.size * np.log(2 * np.pi * var))
     assert lik.log_lik[0] == pytest.approx(brute, abs=0.1)
 
