@@ -110,6 +110,16 @@ def lookalike_waveforms(out: Path) -> Path:
     return out
 
 
+def coverage(cred: np.ndarray) -> dict[str, dict]:
+    """Expected coverage per level of patients' truth credibilities `cred` (N,), with its
+    binomial standard error and whether it lies within 3 points of the level."""
+    n = len(cred)
+    return {f"{lv:g}": {"empirical": float((cred < lv).mean()),
+                        "binomial_se": float(np.sqrt(lv * (1 - lv) / n)),
+                        "within_3_points": bool(abs((cred < lv).mean() - lv) <= 0.03)}
+            for lv in LEVELS}
+
+
 def twins(est, folder: Path, region_rows: dict[str, dict] | None) -> list[dict]:
     clf = default_classifier()
     rows = []
@@ -312,10 +322,7 @@ def main() -> None:
     eval_s = time.perf_counter() - t0
     n = len(feats)
     base = np.array([est.meta["class_base_rates"][c] for c in CANONICAL_CLASSES])
-    cov = {f"{lv:g}": {"empirical": float((ev["cred"] < lv).mean()),
-                       "binomial_se": float(np.sqrt(lv * (1 - lv) / n)),
-                       "within_3_points": bool(abs((ev["cred"] < lv).mean() - lv) <= 0.03)}
-           for lv in LEVELS}
+    cov = coverage(ev["cred"])
     sbc = {}
     for key in ("rank_lr", "rank_ap"):
         h = np.histogram(ev[key], bins=SBC_BINS, range=(0, SBC_DRAWS + 1))[0]

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from posterior_calibration import LEVELS, SBC_BINS, SBC_DRAWS, class_scores, evaluate
+from posterior_calibration import LEVELS, SBC_BINS, SBC_DRAWS, class_scores, coverage, evaluate
 
 from vfensemble.io import write_json_atomic
 from vfensemble.plane.classify import CANONICAL_CLASSES
@@ -74,10 +74,7 @@ def calibrate(est, feats: np.ndarray, q_true: np.ndarray, truth: np.ndarray) -> 
     ev = evaluate(est, feats, q_true, np.random.default_rng(0))
     n = len(feats)
     base = np.array([est.meta["class_base_rates"][c] for c in CANONICAL_CLASSES])
-    cov = {f"{lv:g}": {"empirical": float((ev["cred"] < lv).mean()),
-                       "binomial_se": float(np.sqrt(lv * (1 - lv) / n)),
-                       "within_3_points": bool(abs((ev["cred"] < lv).mean() - lv) <= 0.03)}
-           for lv in LEVELS}
+    cov = coverage(ev["cred"])
     sbc = {k: float(chisquare(np.histogram(ev[k], bins=SBC_BINS,
                                            range=(0, SBC_DRAWS + 1))[0]).pvalue)
            for k in ("rank_lr", "rank_ap")}
