@@ -66,14 +66,15 @@ def camera_frames(fine: np.ndarray, fine_fs_hz: float, camera: Camera, glottal_p
     return np.rint(noisy) * px_cm[:, None, None]
 
 
-def features(x: np.ndarray, fs_hz: float) -> np.ndarray:
+def features(x: np.ndarray, fs_hz: float, harmonics: int = HARMONICS) -> np.ndarray:
     """The summary features (N, len(FEATURES)) of waveforms x (N, L, 6) in cm (module
-    docstring); rows of a waveform without a first harmonic hold NaN."""
+    docstring; `harmonics` per channel, `feature_names`); rows of a waveform without a
+    first harmonic hold NaN."""
     with np.errstate(all="ignore"):
-        return _features(np.asarray(x, dtype=np.float64), fs_hz)
+        return _features(np.asarray(x, dtype=np.float64), fs_hz, harmonics)
 
 
-def _features(x: np.ndarray, fs_hz: float) -> np.ndarray:
+def _features(x: np.ndarray, fs_hz: float, harmonics: int) -> np.ndarray:
     from ..analysis import interpolated_fft
 
     _, length, c = x.shape
@@ -88,7 +89,7 @@ def _features(x: np.ndarray, fs_hz: float) -> np.ndarray:
     t = np.arange(length) / fs_hz
     w = 2.0 * np.pi * f0_safe[:, None] * t[None, :]  # (N, L)
     basis = [np.ones_like(w)]
-    for h in range(1, HARMONICS + 1):
+    for h in range(1, harmonics + 1):
         basis += [np.cos(h * w), np.sin(h * w)]
     b = np.stack(basis, axis=-1)  # (N, L, 1 + 2H)
     gram = np.einsum("nli,nlj->nij", b, b)
@@ -99,7 +100,7 @@ def _features(x: np.ndarray, fs_hz: float) -> np.ndarray:
     cplx = coef[:, 1::2, :] - 1j * coef[:, 2::2, :]  # (N, H, C)
     g1 = coef_g[:, 1] - 1j * coef_g[:, 2]  # (N,)
     mag = np.maximum(np.abs(g1), 1e-9)
-    rot = (g1 / mag)[:, None] ** np.arange(1, HARMONICS + 1)[None, :]  # (N, H)
+    rot = (g1 / mag)[:, None] ** np.arange(1, harmonics + 1)[None, :]  # (N, H)
     rel = cplx / (mag[:, None, None] * rot[:, :, None])  # (N, H, C)
     hc = interpolated_fft(x, fs_hz, axis=-2).freq_hz[..., 0]  # (N, C) each channel's f0
     closed = (np.moveaxis(x[..., nseg:] - x[..., :nseg], -1, -2)
@@ -107,7 +108,7 @@ def _features(x: np.ndarray, fs_hz: float) -> np.ndarray:
                   ..., None]).mean(axis=-1)  # (N, nseg)
     cols = [np.log(f0_safe)[:, None], np.log(mag)[:, None]]
     for ch in range(c):
-        for h in range(HARMONICS):
+        for h in range(harmonics):
             cols += [rel[:, h, ch].real[:, None], rel[:, h, ch].imag[:, None]]
     cols.append(coef[:, 0, :] / mag[:, None])
     cols.append(np.sqrt(np.mean((x - fit) ** 2, axis=1)) / mag[:, None])
@@ -161,15 +162,17 @@ def channel_names(probes: int) -> tuple[str, ...]:
     return tuple(f"{side}_p{j}" for side in ("left", "right") for j in range(1, probes + 1))
 
 
-def feature_names(kind: str = "harmonic", probes: int = 3) -> tuple[str, ...]:
-    """The features of `kind` ("harmonic": the 65 of `FEATURES` for P = 3, generalized to P
-    probes; "clip": `clip_features`) for P probes."""
+def feature_names(kind: str = "harmonic", probes: int = 3, harmonics: int = HARMONICS
+                  ) -> tuple[str, ...]:
+    """The features of `kind` ("harmonic": the 65 of `FEATURES` for P = 3 and 3 harmonics,
+    generalized to P probes and `harmonics` per channel; "clip": `clip_features`) for P
+    probes."""
     chans = channel_names(probes)
     left = chans[:probes]
     if kind == "harmonic":
         names = ["log_f0", "log_g1"]
         for c in chans:
-            for h in range(1, HARMONICS + 1):
+            for h in range(1, harmonics + 1):
                 names += [f"{c}_h{h}_re", f"{c}_h{h}_im"]
         for what in ("offset", "resid", "df0", "log_ptp"):
             names += [f"{c}_{what}" for c in chans]

@@ -43,6 +43,7 @@ class Setting:
     kind: str = "harmonic"
     start_ms: tuple[float, float] = (20.0, 60.0)
     glottal_px: tuple[float, float] = (192.0, 320.0)
+    harmonics: int = 3  # per channel, of the harmonic features
 
     @property
     def code(self) -> int:
@@ -50,7 +51,7 @@ class Setting:
 
     @property
     def feature_names(self) -> tuple[str, ...]:
-        return feature_names(self.kind, self.probes)
+        return feature_names(self.kind, self.probes, self.harmonics)
 
     @property
     def simulate_ms(self) -> float:
@@ -61,7 +62,7 @@ class Setting:
         return {"name": self.name, "frame_rate_hz": list(self.frame_rate_hz),
                 "frames": self.frames, "noise_px": self.noise_px, "probes": self.probes,
                 "features": self.kind, "start_ms": list(self.start_ms),
-                "glottal_px": list(self.glottal_px)}
+                "glottal_px": list(self.glottal_px), "harmonics": self.harmonics}
 
     def draw(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         """The camera's draws for n members: frame rate (Hz), first frame (ms), pixels."""
@@ -84,7 +85,7 @@ class Setting:
         fs = np.unique(np.asarray(fs_hz, dtype=np.float64))
         if fs.size != 1:
             raise ValueError(f"setting {self.name}: harmonic features need one frame rate")
-        return features(frames, float(fs[0]))
+        return features(frames, float(fs[0]), self.harmonics)
 
 
 #: Real clips: the first frame anywhere in sustained phonation (180-305 ms, inside the
@@ -110,7 +111,10 @@ RECORDING = {
         Setting("rec_probes_5", (2000.0, 2000.0), 512, probes=5),
         Setting("rec_probes_7", (2000.0, 2000.0), 512, probes=7),
     )}
-SETTINGS = {CLIP30.name: CLIP30, **RECORDING}
+#: What the summary must hold: the baseline's recording read with more harmonics per channel
+#: (docs/posterior.md, section 3: the tempered-SMC check says the six edges hold more).
+SUMMARIES = {s.name: s for s in (Setting("sum_harm8", (2000.0, 2000.0), 512, harmonics=8),)}
+SETTINGS = {CLIP30.name: CLIP30, **RECORDING, **SUMMARIES}
 
 
 def read_generated(folder, setting: str):
