@@ -102,6 +102,16 @@ def test_features_read_f0_and_mirror_exactly():
     assert np.allclose(mirror_features(f), g, atol=1e-9)
     # A flat waveform has no first harmonic: its row is NaN.
     assert np.isnan(features(np.zeros((1, 512, 6)), 2000.0)).all()
+    # More harmonics per channel: named alike, mirrored alike, and the clipped sines'
+    # higher harmonics are there (they are not a sinusoid).
+    from vfensemble.posterior.observe import feature_names
+
+    names = feature_names("harmonic", 3, 8)
+    f8 = features(x[None], 2000.0, harmonics=8)
+    assert f8.shape == (1, len(names)) == (1, 125)
+    assert np.allclose(mirror_features(f8, names), features(mirror(x)[None], 2000.0, 8),
+                       atol=1e-9)
+    assert abs(f8[0, names.index("right_medial_h4_re")]) > 1e-3
 
 
 def one_gaussian(mu=(-2.3, -1.2), sd=(0.4, 0.2), rho=0.5) -> Mixture:
