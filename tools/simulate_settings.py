@@ -16,6 +16,9 @@ damped nor diverged), whatever the simulated length. Output, resumable shard by 
 - `DIR/settings.json`: seed, prior and its sha256, shard size, members, fine rate;
 - `DIR/members/shard-NNNNN.parquet`: every member (Q factors, class, regime, sustained);
 - `DIR/<setting>/shard-NNNNN.parquet`: the sustained members' camera draws and features;
+- with `--frames`, `DIR/<setting>/frames-NNNNN.npy`: their frames (rows of the parquet,
+  frames, channels) in whole pixels, int16 (cm = px × 1.2 / glottal_px): the input of an
+  embedding network (benchmarks/embedding_network.py);
 - `DIR/timing.jsonl`: kernel and per-setting feature times of every shard.
 
 Memory is bounded by one shard's trajectories (shard members × samples × 6 × 8 bytes).
@@ -43,12 +46,19 @@ def write_parquet(df, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def save_npy(a: np.ndarray, path: Path) -> None:
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "wb") as fh:
+        np.save(fh, a)
+    os.replace(tmp, path)
+
+
 def run_shard(out: Path, meta: dict, index: int, todo: list) -> dict:
     import pandas as pd
 
     from vfensemble.posterior.check import prior_sha256  # noqa: F401 (same prior checked)
     from vfensemble.posterior.prior import load_prior
-    from vfensemble.posterior.settings import FINE_HZ
+    from vfensemble.posterior.settings import FINE_HZ, GLOTTAL_LENGTH_CM
     from vfensemble.run.simulate import iter_chunks
     from vfensemble.sweep.members import PRIOR_COLUMNS
     from vfensemble.sweep.run import analyze_shard
@@ -80,6 +90,9 @@ def run_shard(out: Path, meta: dict, index: int, todo: list) -> dict:
         f = s.features(frames, cam["frame_rate_hz"][ok])
         df = pd.concat([base, pd.DataFrame({k: v[ok] for k, v in cam.items()}),
                         pd.DataFrame(f, columns=list(s.feature_names))], axis=1)
+        if meta.get("frames"):
+            px = frames * (cam["glottal_px"][ok] / GLOTTAL_LENGTH_CM)[:, None, None]
+            save_npy(np.rint(px).astype(np.int16), out / s.name / f"frames-{index:05d}.npy")
         write_parquet(df, out / s.name / f"shard-{index:05d}.parquet")
         timing[f"{s.name}_s"] = time.perf_counter() - t2
     write_parquet(table, out / "members" / f"shard-{index:05d}.parquet")
@@ -99,12 +112,16 @@ def main() -> None:
     ap.add_argument("--settings", nargs="+", default=["clip30"],
                     help="setting names (vfensemble.posterior.settings); 'rec': all rec_*")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--frames", action="store_true",
+                    help="also write every setting's frames in pixels (frames-NNNNN.npy)")
     args = ap.parse_args()
     names = [n for a in args.settings for n in (RECORDING if a == "rec" else [a])]
     settings = [get_setting(n) for n in names]
     meta = {"seed": args.seed, "prior": args.prior, "prior_sha256": prior_sha256(args.prior),
             "shard_members": args.shard_members, "members": args.members,
             "fine_hz": FINE_HZ, "dt_ms": DT_MS, "sustain_ms": SUSTAIN_MS}
+    if args.frames:  # absent otherwise: folders written before the option stay readable
+        meta["frames"] = True
     args.out.mkdir(parents=True, exist_ok=True)
     mpath = args.out / "settings.json"
     if mpath.exists():
@@ -133,7 +150,9 @@ def main() -> None:
             name = f"shard-{i:05d}.parquet"
             # The member table is written last: without it the shard is redone whole.
             todo = [s for s in settings if not (args.out / s.name / name).exists()
-                    or not (args.out / "members" / name).exists()]
+                    or not (args.out / "members" / name).exists()
+                    or (args.frames and not (args.out / s.name / name.replace(
+                        "shard-", "frames-").replace(".parquet", ".npy")).exists())]
             if not todo:
                 continue
             tm = run_shard(args.out, meta, i, todo)
