@@ -126,7 +126,8 @@ def main() -> None:
     mpath = args.out / "settings.json"
     if mpath.exists():
         old = json.loads(mpath.read_text())
-        diff = [k for k in meta if old.get(k) != meta[k]]
+        diff = [k for k in sorted((set(meta) | set(old)) - {"settings"})
+                if old.get(k) != meta.get(k)]
         if diff:
             raise SystemExit(f"error: {mpath}: another generation ({', '.join(diff)} "
                              f"differ); choose another folder")
