@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -32,6 +33,9 @@ from vfensemble.posterior.observe import mirror_features
 from vfensemble.posterior.settings import read_generated
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools"))  # the shipped estimators' loss and epoch
+from train_posterior import mixture_nll, one_epoch  # noqa: E402
+
 SETTING = "rec_base"
 EPS = 0.005  # as tools/train_posterior.py: t = log(Q − 1 + ε)
 COMPONENTS = 8
@@ -105,19 +109,6 @@ def build(n_feat: int, embed: bool, hidden: int):
     return Net()
 
 
-def nll(out, y):
-    import torch
-
-    k = COMPONENTS
-    mu = out[:, k:3 * k].reshape(-1, k, 2)
-    logd = out[:, 3 * k:5 * k].reshape(-1, k, 2).clamp(-7.0, 3.0)
-    d = y[:, None, :] - mu
-    z0 = d[..., 0] / logd[..., 0].exp()
-    z1 = (d[..., 1] - out[:, 5 * k:6 * k] * z0) / logd[..., 1].exp()
-    logn = -0.5 * (z0 ** 2 + z1 ** 2) - logd.sum(-1) - np.log(2 * np.pi)
-    return -(torch.log_softmax(out[:, :k], 1) + logn).logsumexp(1).mean()
-
-
 class TorchEstimator:
     """What `setting_calibration.calibrate` needs of an estimator: `meta` and
     `mixture(rows)`, here of row indices into the held-out arrays."""
@@ -153,19 +144,10 @@ def train(embed: bool, data: dict, args) -> tuple[object, dict]:
     best, state, history = np.inf, None, []
     t0 = time.perf_counter()
     for _ in range(args.epochs):
-        net.train()
-        perm = torch.from_numpy(tr)[torch.randperm(len(tr), generator=gen)]
-        for i in range(0, len(perm), args.batch):
-            b = perm[i:i + args.batch]
-            opt.zero_grad()
-            loss = nll(net(ft[b], wt[b]), yt[b])
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
-            opt.step()
-            sched.step()
-        net.eval()
+        one_epoch(net, opt, sched, torch.from_numpy(tr)[torch.randperm(len(tr), generator=gen)],
+                  args.batch, lambda b: mixture_nll(net(ft[b], wt[b]), yt[b], COMPONENTS))
         with torch.no_grad():
-            v = sum(float(nll(net(ft[b], wt[b]), yt[b])) * len(b)
+            v = sum(float(mixture_nll(net(ft[b], wt[b]), yt[b], COMPONENTS)) * len(b)
                     for b in vi.split(2048)) / len(vi)
         history.append(v)
         print(f"{'embedding' if embed else 'features'} epoch {len(history)}: validation "

@@ -116,15 +116,7 @@ def main() -> None:
     net = torch.nn.Sequential(*layers)
 
     def nll(out: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        logits = out[:, :k]
-        mu = out[:, k:3 * k].reshape(-1, k, 2)
-        logd = out[:, 3 * k:5 * k].reshape(-1, k, 2).clamp(-7.0, 3.0)
-        off = out[:, 5 * k:6 * k]
-        d = y[:, None, :] - mu
-        z0 = d[..., 0] / logd[..., 0].exp()
-        z1 = (d[..., 1] - off * z0) / logd[..., 1].exp()
-        logn = -0.5 * (z0 ** 2 + z1 ** 2) - logd.sum(-1) - np.log(2 * np.pi)
-        return -(torch.log_softmax(logits, 1) + logn).logsumexp(1).mean()
+        return mixture_nll(out, y, k)
 
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-5)
     steps = args.epochs * (len(xt) // args.batch + 1)
@@ -132,17 +124,8 @@ def main() -> None:
     best, best_state, history = np.inf, None, []
     gen = torch.Generator().manual_seed(args.seed)
     for epoch in range(args.epochs):
-        net.train()
-        perm = torch.randperm(len(xt), generator=gen)
-        for i in range(0, len(xt), args.batch):
-            b = perm[i:i + args.batch]
-            opt.zero_grad()
-            loss = nll(net(xt[b]), yt[b])
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
-            opt.step()
-            sched.step()
-        net.eval()
+        one_epoch(net, opt, sched, torch.randperm(len(xt), generator=gen), args.batch,
+                  lambda b: nll(net(xt[b]), yt[b]))
         with torch.no_grad():
             v = float(nll(net(xv), yv))
         history.append(v)
@@ -194,6 +177,39 @@ def main() -> None:
     write_separation(x[pick], q[pick], args.out, args.name)
     if not args.no_bank:
         write_bank(args.sweep, args.out, args.name, args.setting)
+
+
+def mixture_nll(out, y, k: int):
+    """Mean negative log density (torch) of targets y (N, 2) in t under the K-component
+    mixtures of the network's last layer `out` (N, 6K) (`estimator.heads`' layout)."""
+    import torch
+
+    logits = out[:, :k]
+    mu = out[:, k:3 * k].reshape(-1, k, 2)
+    logd = out[:, 3 * k:5 * k].reshape(-1, k, 2).clamp(-7.0, 3.0)
+    off = out[:, 5 * k:6 * k]
+    d = y[:, None, :] - mu
+    z0 = d[..., 0] / logd[..., 0].exp()
+    z1 = (d[..., 1] - off * z0) / logd[..., 1].exp()
+    logn = -0.5 * (z0 ** 2 + z1 ** 2) - logd.sum(-1) - np.log(2 * np.pi)
+    return -(torch.log_softmax(logits, 1) + logn).logsumexp(1).mean()
+
+
+def one_epoch(net, opt, sched, perm, batch: int, loss_of) -> None:
+    """One pass over the rows in the order `perm` (a torch index tensor), `batch` at a
+    time: `loss_of(rows)` back-propagated, gradients clipped to norm 10, one step of the
+    optimizer and of the schedule each; the network left in eval mode."""
+    import torch
+
+    net.train()
+    for i in range(0, len(perm), batch):
+        opt.zero_grad()
+        loss = loss_of(perm[i:i + batch])
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+        opt.step()
+        sched.step()
+    net.eval()
 
 
 def source_meta(spec, setting: str | None) -> dict:
