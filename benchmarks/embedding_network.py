@@ -28,18 +28,21 @@ import numpy as np
 from setting_calibration import calibrate, cpu_name
 
 from vfensemble.io import write_json_atomic
-from vfensemble.posterior.estimator import Mixture, credibility, heads
+from vfensemble.posterior.estimator import Mixture, heads
 from vfensemble.posterior.observe import mirror_features
 from vfensemble.posterior.settings import read_generated
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))  # the shipped estimators' loss and epoch
-from train_posterior import mixture_nll, one_epoch  # noqa: E402
+from train_posterior import (  # noqa: E402
+    COMPONENTS,
+    EPS,
+    choose_temperature,
+    mixture_nll,
+    one_epoch,
+)
 
 SETTING = "rec_base"
-EPS = 0.005  # as tools/train_posterior.py: t = log(Q − 1 + ε)
-COMPONENTS = 8
-TEMPERATURES = (1.0, 1.05, 1.1, 1.15, 1.2, 1.3)
 
 
 def load(folder: Path) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list]:
@@ -163,23 +166,11 @@ def train(embed: bool, data: dict, args) -> tuple[object, dict]:
 
 
 def temperature(net, data: dict) -> tuple[float, dict]:
-    """The T (every component's spread × T) that minimizes the largest |coverage − level|
-    at 50/80/95 % on the validation rows (one image of each member), as the shipped
-    estimators' (tools/train_posterior.py)."""
+    """The temperature of the validation rows (one image of each member), chosen as the
+    shipped estimators' (`train_posterior.choose_temperature`)."""
     pick = np.flatnonzero(data["val"] & data["first"])
     est = TorchEstimator(net, data["feats"], data["waves"], {"temperature": 1.0})
-    mix = est.mixture(pick)
-    q = data["q"][pick]
-    table = {}
-    for tt in TEMPERATURES:
-        rng = np.random.default_rng(1)
-        m = Mixture(mix.weights, mix.means, mix.chol * tt, mix.eps)
-        d = m.sample(2000, rng)
-        c = credibility(m.log_density_q(d), m.log_density_q(q[:, None])[:, 0])
-        table[f"{tt:g}"] = [float((c < a).mean()) for a in (0.5, 0.8, 0.95)]
-    best = min(TEMPERATURES, key=lambda tt: max(abs(v - a) for v, a in zip(
-        table[f"{tt:g}"], (0.5, 0.8, 0.95), strict=True)))
-    return best, table
+    return choose_temperature(est.mixture(pick), data["q"][pick])
 
 
 def main() -> None:
@@ -210,7 +201,7 @@ def main() -> None:
     data = {"feats": standard(x), "waves": waveform_input(frames), "q": q, "val": val,
             "t": np.log(q - 1.0 + EPS).astype(np.float32),
             "first": np.arange(len(q)) < n}
-    hb, hx, hframes, hq, _, _ = load(args.heldout)
+    _, hx, hframes, hq, _, _ = load(args.heldout)
     from vfensemble.plane.classify import CANONICAL_CLASSES, default_classifier
 
     truth = np.array([CANONICAL_CLASSES.index(c) for c in default_classifier().predict(

@@ -53,6 +53,10 @@ def save_npy(a: np.ndarray, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def frames_path(out: Path, setting: str, index: int) -> Path:
+    return out / setting / f"frames-{index:05d}.npy"
+
+
 def run_shard(out: Path, meta: dict, index: int, todo: list) -> dict:
     import pandas as pd
 
@@ -92,7 +96,7 @@ def run_shard(out: Path, meta: dict, index: int, todo: list) -> dict:
                         pd.DataFrame(f, columns=list(s.feature_names))], axis=1)
         if meta.get("frames"):
             px = frames * (cam["glottal_px"][ok] / GLOTTAL_LENGTH_CM)[:, None, None]
-            save_npy(np.rint(px).astype(np.int16), out / s.name / f"frames-{index:05d}.npy")
+            save_npy(np.rint(px).astype(np.int16), frames_path(out, s.name, index))
         write_parquet(df, out / s.name / f"shard-{index:05d}.parquet")
         timing[f"{s.name}_s"] = time.perf_counter() - t2
     write_parquet(table, out / "members" / f"shard-{index:05d}.parquet")
@@ -152,8 +156,7 @@ def main() -> None:
             # The member table is written last: without it the shard is redone whole.
             todo = [s for s in settings if not (args.out / s.name / name).exists()
                     or not (args.out / "members" / name).exists()
-                    or (args.frames and not (args.out / s.name / name.replace(
-                        "shard-", "frames-").replace(".parquet", ".npy")).exists())]
+                    or (args.frames and not frames_path(args.out, s.name, i).exists())]
             if not todo:
                 continue
             tm = run_shard(args.out, meta, i, todo)

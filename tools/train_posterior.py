@@ -257,23 +257,17 @@ TEMPERATURES = (1.0, 1.05, 1.1, 1.15, 1.2, 1.3)
 LEVELS = (0.5, 0.8, 0.95)
 
 
-def write_temperature(f: np.ndarray, q: np.ndarray, out: Path, name: str) -> None:
-    """The temperature T (every mixture component's spread × T) that minimizes the largest
-    |coverage − level| at 50/80/95 % on the validation members `f` (N, F), `q` (N, 2)
-    (ids ≡ 0 mod 20, never trained on, one image each), written into the .json with the
-    coverage at every T."""
-    from vfensemble.posterior.estimator import Mixture, credibility, load_estimator
+def choose_temperature(mix, q: np.ndarray) -> tuple[float, dict[str, list[float]]]:
+    """(the T of `TEMPERATURES` that minimizes the largest |coverage − level| at 50/80/95 %,
+    the coverage at every T) of mixtures `mix` (`estimator.Mixture`, N rows) at their
+    members' true `q` (N, 2): 2000 draws a row, 500 rows at a time, seeded alike per T."""
+    from vfensemble.posterior.estimator import Mixture, credibility
 
-    path = out / f"{name}.json"
-    meta = json.loads(path.read_text())
-    meta["temperature"] = 1.0
-    path.write_text(json.dumps(meta, indent=1) + "\n")
-    mix = load_estimator(str(out / f"{name}.npz")).mixture(f)
     table = {}
     for t in TEMPERATURES:
         rng = np.random.default_rng(1)
         cred = []
-        for s in range(0, len(f), 500):
+        for s in range(0, len(q), 500):
             m = Mixture(mix.weights[s:s + 500], mix.means[s:s + 500],
                         mix.chol[s:s + 500] * t, mix.eps)
             d = m.sample(2000, rng)
@@ -283,6 +277,21 @@ def write_temperature(f: np.ndarray, q: np.ndarray, out: Path, name: str) -> Non
         table[f"{t:g}"] = [float((c < a).mean()) for a in LEVELS]
     best = min(TEMPERATURES, key=lambda t: max(abs(v - a) for v, a in
                                                zip(table[f"{t:g}"], LEVELS, strict=True)))
+    return best, table
+
+
+def write_temperature(f: np.ndarray, q: np.ndarray, out: Path, name: str) -> None:
+    """The temperature T (every mixture component's spread × T) that minimizes the largest
+    |coverage − level| at 50/80/95 % on the validation members `f` (N, F), `q` (N, 2)
+    (ids ≡ 0 mod 20, never trained on, one image each), written into the .json with the
+    coverage at every T."""
+    from vfensemble.posterior.estimator import load_estimator
+
+    path = out / f"{name}.json"
+    meta = json.loads(path.read_text())
+    meta["temperature"] = 1.0
+    path.write_text(json.dumps(meta, indent=1) + "\n")
+    best, table = choose_temperature(load_estimator(str(out / f"{name}.npz")).mixture(f), q)
     meta.update({"temperature": best, "temperature_coverage_50_80_95": table,
                  "temperature_rule": "the T that minimizes the largest |coverage - level| at "
                                      "50/80/95 % on the validation members",

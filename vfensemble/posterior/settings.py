@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .observe import camera_at, clip_features, feature_names, features
+from .observe import HARMONICS, camera_at, clip_features, feature_names, features
 
 #: The fine output rate of the generator's trajectories (Hz): 2000 and 4000 frames/s are
 #: whole steps of it; other rates are interpolated (`observe.camera_at`).
@@ -43,7 +43,7 @@ class Setting:
     kind: str = "harmonic"
     start_ms: tuple[float, float] = (20.0, 60.0)
     glottal_px: tuple[float, float] = (192.0, 320.0)
-    harmonics: int = 3  # per channel, of the harmonic features
+    harmonics: int = HARMONICS  # per channel, of the harmonic features
 
     @property
     def code(self) -> int:
