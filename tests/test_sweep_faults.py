@@ -292,3 +292,34 @@ def test_a_new_sweep_failing_before_its_first_shard_leaves_nothing(reference, tm
     res = run("sweep", spec, "--out", tmp_path / "new")
     assert res.exit_code == 2 and "shard 0: a bound broken" in res.stderr, res.output
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_ctrl_c_swallowed_in_a_weakref_callback_still_stops_the_sweep():
+    """CPython drops a KeyboardInterrupt raised inside a weakref callback ("Exception
+    ignored in ..."); under load a real Ctrl-C landed there and the sweep ran on to its end.
+    The latch remembers it and raises it between shards."""
+    import weakref
+
+    from vfensemble.sweep.interrupt import interrupt_latch
+
+    class Thing:
+        pass
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # xdist ignores it
+    try:
+        with interrupt_latch() as latch:
+            thing = Thing()
+            ref = weakref.ref(thing, lambda _: signal.raise_signal(signal.SIGINT))
+            del thing  # the callback's KeyboardInterrupt is swallowed here
+            assert ref() is None and latch.requested
+            with pytest.raises(KeyboardInterrupt):
+                latch.check()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        # Over a handler of the caller's own, the latch leaves it in place.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        with interrupt_latch() as latch:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            latch.check()
+    finally:
+        signal.signal(signal.SIGINT, previous)

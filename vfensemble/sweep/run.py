@@ -42,6 +42,7 @@ import numpy as np
 from ..errors import DiskFullError, VfError
 from ..io import write_json_atomic
 from .heap import keep_freed_memory
+from .interrupt import interrupt_latch
 from .lock import folder_lock, lock_holder, locked
 from .members import joined, shard_members
 from .shards import (
@@ -442,18 +443,20 @@ def _run_prepared(spec: SweepSpec, out: Path, resume: bool,
     peaks: dict[str, float] = {}  # process that ran shards -> its peak RSS (MB)
     t0 = time.perf_counter()
     try:
-        for res in execute(pending):
-            t_io = time.perf_counter()
-            try:
-                write_shard(out, res.index, res.parquet)
-            except DiskFullError as exc:
-                raise DiskFullError(f"{exc}; the shards already written are kept, and "
-                                    f"`{repair_command(out)}` finishes the sweep") from None
-            times["io_s"] += time.perf_counter() - t_io
-            times["kernel_s"] += res.kernel_s
-            times["analysis_s"] += res.analysis_s
-            peaks[res.worker] = max(peaks.get(res.worker, 0.0), res.peak_rss_mb)
-            bar.update(len(res.table))
+        with interrupt_latch() as latch:
+            for res in execute(pending):
+                t_io = time.perf_counter()
+                try:
+                    write_shard(out, res.index, res.parquet)
+                except DiskFullError as exc:
+                    raise DiskFullError(f"{exc}; the shards already written are kept, and "
+                                        f"`{repair_command(out)}` finishes the sweep") from None
+                times["io_s"] += time.perf_counter() - t_io
+                times["kernel_s"] += res.kernel_s
+                times["analysis_s"] += res.analysis_s
+                peaks[res.worker] = max(peaks.get(res.worker, 0.0), res.peak_rss_mb)
+                bar.update(len(res.table))
+                latch.check()  # a Ctrl-C swallowed during this shard stops before the next
     finally:
         bar.close()
     wall = time.perf_counter() - t0
