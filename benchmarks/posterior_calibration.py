@@ -289,6 +289,8 @@ def main() -> None:
                     default=ROOT / "benchmarks" / "results" / "posterior_calibration.json")
     ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "posterior_calibration.png")
     ap.add_argument("--training", type=Path, default=ROOT / "out" / "population")
+    ap.add_argument("--prior-figure", type=Path, default=ROOT / "docs" / "posterior_prior.png",
+                    help="where the prior's implied (Q_lr, Q_ap) of --training is drawn")
     ap.add_argument("--check-patients", type=int, default=0,
                     help="only run the predictive check on the first N held-out patients "
                          "(its false-alarm rate) and add it to an existing --json")
@@ -391,8 +393,7 @@ def main() -> None:
     res["thesis_twins_summary"] = summary(thesis)
     res["lookalike_twins_summary"] = summary(res["lookalike_twins"])
     if (args.training / "sweep.json").exists():
-        res["prior_population"] = prior_figure(args.training,
-                                               ROOT / "docs" / "posterior_prior.png")
+        res["prior_population"] = prior_figure(args.training, args.prior_figure)
     write_json_atomic(args.json, res)
     figure(res, ev, ev["probs"], truth, args.figure)
     print(json.dumps({k: res[k] for k in ("heldout", "coverage", "mean_widths", "classes",

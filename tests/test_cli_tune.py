@@ -390,6 +390,22 @@ def test_an_unsupported_frame_rate_falls_back_to_the_profile_region(tmp_path):
     assert "asymmetry_region" in rep
 
 
+def test_the_prior_option_answers_under_the_per_fold_prior(tmp_path):
+    res = invoke(POST_CAL, "--subject", "H1", "--method", "thesis", "--prior",
+                 "population_perfold", "--noise-px", 1, "--out", tmp_path / "o")
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert lines[1] == ("  prior population_perfold "
+                        "(vfensemble/data/priors/population_perfold.toml)")
+    assert lines[2].startswith("  posterior 50% region: Q_lr [")
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["posterior"]["estimator"] == "population_perfold"
+    assert rep["posterior"]["prior"].startswith("population_perfold (")
+    bad = invoke(POST_CAL, "--prior", "perfold", "--out", tmp_path / "b")
+    assert bad.exit_code == 2 and "'--prior'" in bad.stderr
+    assert not (tmp_path / "b").exists()
+
+
 def test_region_method_both_prints_and_draws_the_two_side_by_side(tmp_path):
     import pyarrow.parquet as pq
 

@@ -60,14 +60,22 @@ def test_prior_toml_errors_name_file_and_field(tmp_path):
         load_prior(str(p))
 
 
-def test_the_shape_source_keeps_or_averages_each_sets_folds(tmp_path):
+def _settings(text: str) -> list[str]:
+    return [ln.split("#")[0].strip() for ln in text.splitlines()
+            if ln.split("#")[0].strip()]
+
+
+def test_the_shape_source_keeps_or_averages_each_sets_folds():
     from vfensemble.posterior.prior import PRIORS_DIR
 
     sym = load_prior("population")
-    text = (PRIORS_DIR / "population.toml").read_text()
-    p = tmp_path / "per_fold.toml"
-    p.write_text(text.replace('source = "appendix_a_symmetrized"', 'source = "appendix_a"'))
-    per = load_prior(str(p))
+    per = load_prior("population_perfold")
+    # The shipped per-fold prior is the population prior but for its name and shape source.
+    a = _settings((PRIORS_DIR / "population.toml").read_text())
+    b = _settings((PRIORS_DIR / "population_perfold.toml").read_text())
+    assert [(x, y) for x, y in zip(a, b, strict=True) if x != y] == [
+        ('name = "population"', 'name = "population_perfold"'),
+        ('source = "appendix_a_symmetrized"', 'source = "appendix_a"')]
     for f in ("m", "k", "kappa_s", "kappa", "d_lo"):
         assert np.array_equal(sym.shapes[f][:, 0], sym.shapes[f][:, 1])
         np.testing.assert_allclose(per.shapes[f].mean(axis=1), sym.shapes[f][:, 0],
@@ -222,6 +230,38 @@ def test_posterior_of_a_twin_has_nested_regions_and_class_probabilities(twin):
     # The same seed gives the same answer.
     again = posterior(twin, samples=3000)
     assert np.array_equal(post.samples, again.samples)
+
+
+def test_the_per_fold_prior_answers_under_its_own_estimator(twin):
+    from pathlib import Path
+
+    from vfensemble.posterior import posterior
+    from vfensemble.posterior.api import PRIORS, select_estimator
+    from vfensemble.sweep.spec import load_spec
+
+    assert PRIORS == ("population", "population_perfold")
+    est = select_estimator(2000.0, 512, prior="population_perfold")
+    assert est.meta["name"] == est.meta["prior"] == "population_perfold"
+    assert est.meta["prior_file"] == "priors/population_perfold.toml"
+    # Trained on the repository's 10^6-member sweep of the shipped prior file as it is.
+    spec = Path(__file__).resolve().parent.parent / "benchmarks/specs/population_perfold_1e6.toml"
+    assert est.meta["sweep_fingerprint"] == load_spec(spec).fingerprint
+    assert est.meta["sweep_members"] == 1_000_000
+    post = posterior(twin, prior="population_perfold", samples=3000)
+    assert post.estimator is est and "population_perfold (" in post.to_dict()["prior"]
+    r50, r95 = post.regions[0.5], post.regions[0.95]
+    assert r95.q_lr[0] <= r50.q_lr[0] <= r50.q_lr[1] <= r95.q_lr[1]
+    assert r95.q_ap[0] <= r50.q_ap[0] <= r50.q_ap[1] <= r95.q_ap[1]
+    assert sum(post.class_probabilities.values()) == pytest.approx(1.0)
+    # Its answer is its own: another prior, other draws.
+    assert not np.array_equal(post.samples, posterior(twin, samples=3000).samples)
+    with pytest.raises(WaveformError, match=r"4000 Hz, 30 frames \(7.5 ms\); the posterior "
+                       r"estimators under the prior population_perfold support 2000 Hz with "
+                       r"512 frames \(256 ms\) or more \(population_perfold\)"):
+        select_estimator(4000.0, 30, prior="population_perfold")
+    with pytest.raises(SpecError, match=r"prior 'nope': no shipped estimator answers under "
+                                        r"it \(shipped: population, population_perfold\)"):
+        select_estimator(2000.0, 512, prior="nope")
 
 
 def test_posterior_refuses_what_it_was_not_trained_for(twin):

@@ -7,6 +7,10 @@
     python tools/train_posterior.py out/population --out vfensemble/data/posterior \
         --pool out/est_s1 out/est_s2 out/est_s3 out/est_s4     # (the shipped: --epochs 25
         # --batch 2048 --lr 3e-3 for every seed)
+    # The per-fold prior's estimator (docs/posterior.md, section 5): one network on 10^6
+    vfensemble sweep benchmarks/specs/population_perfold_1e6.toml --out out/perfold_1e6
+    python tools/train_posterior.py out/perfold_1e6 --name population_perfold \
+        --out vfensemble/data/posterior --epochs 30 --batch 4096 --lr 3e-3 --seed 0
 
 The training set is every sustained member of the sweep (a member that does not sustain
 has no waveform to see; the sustained fraction is reported) and its mirror image (left and

@@ -30,6 +30,13 @@ class RegionMethod(StrEnum):
     both = "both"
 
 
+class PriorName(StrEnum):
+    """The shipped priors a posterior estimator answers under (`posterior.api.PRIORS`)."""
+
+    population = "population"
+    population_perfold = "population_perfold"
+
+
 class Model(StrEnum):
     two_mass = "two-mass"
     two_mass_c_g = "two-mass-c-g"
@@ -171,6 +178,11 @@ def tune(
         "the profile region only where its predictive check fails or the waveform is not "
         "one it supports; profile: the prior-free profile-likelihood region (minutes); "
         "both: the two side by side (report, summary and tuning.rrd)."),
+    prior: PriorName = typer.Option(
+        PriorName.population, "--prior", help="The posterior's population prior: "
+        "population (each Appendix A set's shape along the glottis with its folds "
+        "averaged) or population_perfold (each set's shape per fold; 2000 Hz, 256 ms "
+        "only); docs/posterior.md, section 5."),
     out: Path = typer.Option(None, "--out", help=OUT_HELP),
 ) -> None:
     """Tune a parameter set and the region of the asymmetry plane the waveform allows;
@@ -207,7 +219,7 @@ def tune(
             if region is None or region_method is RegionMethod.profile:
                 raise
             posterior_only(load_target(waveform, cm_per_px, min_cycles=0.0), str(exc),
-                           default_out(out, "tune", waveform.stem), seed)
+                           default_out(out, "tune", waveform.stem), seed, prior.value)
             return
         spec = TuneSpec(method=method.value, tol=Tolerances(tol_f, tol_h, tol_a),
                         budget=budget, seed=seed, dt_ms=dt, data_start=data_start,
@@ -227,20 +239,20 @@ def tune(
 
                 from ..posterior.report import posterior_answer
 
-                answer = posterior_answer(target, seed=seed)
+                answer = posterior_answer(target, seed=seed, prior=prior.value)
                 if (answer[1]["predictive_check"].get("passed")
                         and region_method is RegionMethod.posterior):
                     spec = replace(spec, region=None)  # the posterior answers
             run(target, ps, spec, stage, shown=final, answer=answer)
 
 
-def posterior_only(target, why: str, final: Path, seed: int) -> None:
+def posterior_only(target, why: str, final: Path, seed: int, prior: str) -> None:
     """tune's answer for a waveform too short to fit (`why`: the refusal of
     `load_target`): the posterior of the plane alone, in report.json (`posterior`, and
     `fit` saying why none was made), report.md, tuning.rrd (the waveform, the report, the
     draws on the plane) and region.parquet (the draws: what `classify --tuned` reads). No
     params.toml: there is no tuned set. Where the posterior's predictive check fails too,
-    the plane cannot be read from the waveform: the population prior answers, said so
+    the plane cannot be read from the waveform: the population `prior` answers, said so
     (`posterior.unread`). Raises WaveformError (`why`, and why the posterior cannot answer)
     where the estimator refuses the waveform (bad input: a rate, length or scale it was not
     trained for)."""
@@ -258,7 +270,7 @@ def posterior_only(target, why: str, final: Path, seed: int) -> None:
     short = why.removeprefix(f"{target.source}: ")
     with staged_outputs(final, OUTPUTS) as stage:
         init("cpu", None)
-        answer = posterior_answer(target, seed=seed)
+        answer = posterior_answer(target, seed=seed, prior=prior)
         if answer[0] is None:
             raise WaveformError(f"{why}; no fit, and the posterior cannot answer: "
                                 f"{answer[1]['refused']}")

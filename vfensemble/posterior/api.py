@@ -92,7 +92,11 @@ class Posterior:
 
 
 #: The shipped estimators, in the order `select_estimator` tries them.
-SHIPPED = ("population", "clip30")
+SHIPPED = ("population", "clip30", "population_perfold")
+#: The shipped priors some estimator answers under (`tune --prior`), the default first:
+#: `population` (each Appendix A set's shape with its folds averaged) and
+#: `population_perfold` (each set's shape per fold, docs/posterior.md section 5).
+PRIORS = ("population", "population_perfold")
 
 
 def _rate_range(meta: dict[str, Any]) -> tuple[float, float]:
@@ -119,20 +123,29 @@ def _shipped(name: str) -> Estimator:
     return load_estimator(name)
 
 
-def select_estimator(fs_hz: float, frames: int, where: str = "waveform") -> Estimator:
-    """The first shipped estimator (`SHIPPED`) trained for this frame rate and at most this
-    many frames, or WaveformError in one line naming the waveform's and what each
-    supports."""
+def select_estimator(fs_hz: float, frames: int, where: str = "waveform",
+                     prior: str = PRIORS[0]) -> Estimator:
+    """The first shipped estimator (`SHIPPED`) trained under `prior` (one of `PRIORS`) for
+    this frame rate and at most this many frames, or WaveformError in one line naming the
+    waveform's and what each supports (SpecError for a prior not in `PRIORS`)."""
+    if prior not in PRIORS:
+        from ..errors import SpecError
+
+        raise SpecError(f"prior {prior!r}: no shipped estimator answers under it (shipped: "
+                        f"{', '.join(PRIORS)})")
     ests = []
     for name in SHIPPED:
         est = _shipped(name)
+        if est.meta["prior"] != prior:
+            continue
         if _rate_ok(est.meta, fs_hz) and frames >= int(est.meta["frames"]):
             return est
         ests.append(est)
     what = " or ".join(f"{supports(e.meta)} ({e.meta['name']})" for e in ests)
+    under = "" if prior == PRIORS[0] else f" under the prior {prior}"
     raise WaveformError(f"{where}: frame rate {fs_hz:g} Hz, {frames} frames "
-                        f"({frames / fs_hz * 1e3:.4g} ms); the posterior estimators support "
-                        f"{what} (use --region-method profile)")
+                        f"({frames / fs_hz * 1e3:.4g} ms); the posterior estimators{under} "
+                        f"support {what} (use --region-method profile)")
 
 
 def check_supported(data: np.ndarray, fs_hz: float, units: str, est: Estimator,
@@ -183,12 +196,14 @@ def estimator_features(x: np.ndarray, fs_hz: float, est: Estimator) -> np.ndarra
 
 
 def posterior(waveform: Any, *, estimator: str | Estimator = "auto",
-              samples: int = 4000, levels: tuple[float, ...] = LEVELS,
-              seed: int = 0) -> Posterior:
+              prior: str = PRIORS[0], samples: int = 4000,
+              levels: tuple[float, ...] = LEVELS, seed: int = 0) -> Posterior:
     """The posterior of (Q_lr, Q_ap) and the class for a `Waveform` (or (data, fs_hz)):
-    `samples` draws, HDRs at `levels`. `estimator` "auto" takes the shipped one trained for
-    the waveform's frame rate and length (`select_estimator`: population at 2000 Hz and
-    512 frames or more, clip30 at 3000-8000 Hz and 30 frames or more). Refuses
+    `samples` draws, HDRs at `levels`. `estimator` "auto" takes the shipped one trained
+    under `prior` for the waveform's frame rate and length (`select_estimator`; under
+    `population`: population at 2000 Hz and 512 frames or more, clip30 at 3000-8000 Hz and
+    30 frames or more; under `population_perfold`: population_perfold at 2000 Hz and 512
+    frames or more). Refuses
     (WaveformError, one line) a waveform no estimator was trained for (`check_supported`)
     or whose amplitude or f0 lies outside the training population's 0.1-99.9 % range."""
     if isinstance(waveform, tuple):
@@ -199,7 +214,7 @@ def posterior(waveform: Any, *, estimator: str | Estimator = "auto",
     if isinstance(estimator, Estimator):
         est = estimator
     elif estimator == "auto":
-        est = select_estimator(float(fs), int(np.shape(data)[0]), where)
+        est = select_estimator(float(fs), int(np.shape(data)[0]), where, prior)
     else:
         est = load_estimator(estimator)
     x, notes = check_supported(data, fs, units, est, where)

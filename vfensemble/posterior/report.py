@@ -28,12 +28,15 @@ def refused_block(reason: str) -> dict[str, Any]:
 
 
 def posterior_lines(block: dict[str, Any]) -> list[str]:
-    """The summary's leading lines (plain text)."""
+    """The summary's leading lines (plain text); they name the prior where it is not the
+    default `population`."""
     if "refused" in block:
         return [f"  posterior: refused ({block['refused']}); the profile region answers"]
     unread = block.get("method") == "prior"
     lines = ([f"  {population_summary(block)}; the population's regions and base rates "
               f"follow"] if unread else [])
+    if not block.get("prior", "population").startswith("population ("):
+        lines.insert(0, f"  prior {block['prior']}")
     for lv, r in block["regions"].items():
         pieces = len(r["pieces"])
         lines.append(f"  {'population' if unread else 'posterior'} {float(lv):.0%} region: "
@@ -126,11 +129,13 @@ def write_samples(path: Path, post: Posterior) -> Path:
     return write_atomic(path, lambda p: pq.write_table(table, p))
 
 
-def posterior_answer(target: Any, seed: int = 0) -> tuple[Posterior | None, dict[str, Any]]:
-    """(posterior or None, its report block) for a waveform: the posterior and its
-    predictive check (`check.predictive_check`), or the refusal of a waveform the estimator
-    was not trained for. `passed` False (or a refusal) means: answer with the profile
-    region. The kernel must be initialized (the check simulates)."""
+def posterior_answer(target: Any, seed: int = 0, prior: str = "population"
+                     ) -> tuple[Posterior | None, dict[str, Any]]:
+    """(posterior or None, its report block) for a waveform: the posterior under the
+    shipped `prior` (`api.PRIORS`) and its predictive check (`check.predictive_check`), or
+    the refusal of a waveform no estimator of that prior was trained for. `passed` False
+    (or a refusal) means: answer with the profile region. The kernel must be initialized
+    (the check simulates)."""
     import time
 
     from ..errors import WaveformError
@@ -140,7 +145,7 @@ def posterior_answer(target: Any, seed: int = 0) -> tuple[Posterior | None, dict
     t0 = time.perf_counter()
     where = getattr(target, "path", "") or "waveform"
     try:
-        est = select_estimator(float(target.fs_hz), int(target.data.shape[0]), where)
+        est = select_estimator(float(target.fs_hz), int(target.data.shape[0]), where, prior)
         post = posterior(target, estimator=est, seed=seed)
     except WaveformError as exc:
         return None, refused_block(str(exc))
