@@ -391,6 +391,10 @@ def test_an_unsupported_frame_rate_falls_back_to_the_profile_region(tmp_path):
 
 
 def test_the_prior_option_answers_under_the_per_fold_prior(tmp_path):
+    from vfensemble.cli.tune import PriorName
+    from vfensemble.posterior.api import PRIORS
+
+    assert tuple(p.value for p in PriorName) == PRIORS  # every shipped prior, default first
     res = invoke(POST_CAL, "--subject", "H1", "--method", "thesis", "--prior",
                  "population_perfold", "--noise-px", 1, "--out", tmp_path / "o")
     assert res.exit_code == 0, res.output
