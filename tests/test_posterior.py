@@ -264,6 +264,25 @@ def test_the_per_fold_prior_answers_under_its_own_estimator(twin):
         select_estimator(2000.0, 512, prior="nope")
 
 
+def test_the_per_fold_map_spec_draws_the_training_sweeps_first_members():
+    """`map --spec population_perfold` maps the first 10^5 members of the estimator's
+    training sweep: the same draws, shard by shard."""
+    from pathlib import Path
+
+    from vfensemble.sweep.members import prior_members
+    from vfensemble.sweep.spec import load_spec
+
+    shipped = load_spec("population_perfold")
+    root = Path(__file__).resolve().parent.parent
+    training = load_spec(root / "benchmarks/specs/population_perfold_1e6.toml")
+    assert shipped.load_prior().name == training.load_prior().name == "population_perfold"
+    assert (shipped.n_shards, training.n_shards) == (200, 2000)
+    for index in (0, 199):
+        a, lat_a, ids_a = prior_members(shipped, index)
+        b, lat_b, ids_b = prior_members(training, index)
+        assert np.array_equal(ids_a, ids_b) and np.array_equal(lat_a, lat_b)
+
+
 def test_posterior_refuses_what_it_was_not_trained_for(twin):
     from vfensemble.posterior import posterior
 
