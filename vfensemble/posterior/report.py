@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .api import Posterior
+from .api import PRIORS, Posterior
 from .unread import population_summary
 
 
@@ -29,13 +29,13 @@ def refused_block(reason: str) -> dict[str, Any]:
 
 def posterior_lines(block: dict[str, Any]) -> list[str]:
     """The summary's leading lines (plain text); they name the prior where it is not the
-    default `population`."""
+    default (`PRIORS[0]`)."""
     if "refused" in block:
         return [f"  posterior: refused ({block['refused']}); the profile region answers"]
     unread = block.get("method") == "prior"
     lines = ([f"  {population_summary(block)}; the population's regions and base rates "
               f"follow"] if unread else [])
-    if not block.get("prior", "population").startswith("population ("):
+    if block.get("prior", PRIORS[0]).split(" (")[0] != PRIORS[0]:  # "name (file)"
         lines.insert(0, f"  prior {block['prior']}")
     for lv, r in block["regions"].items():
         pieces = len(r["pieces"])
@@ -129,7 +129,7 @@ def write_samples(path: Path, post: Posterior) -> Path:
     return write_atomic(path, lambda p: pq.write_table(table, p))
 
 
-def posterior_answer(target: Any, seed: int = 0, prior: str = "population"
+def posterior_answer(target: Any, seed: int = 0, prior: str = PRIORS[0]
                      ) -> tuple[Posterior | None, dict[str, Any]]:
     """(posterior or None, its report block) for a waveform: the posterior under the
     shipped `prior` (`api.PRIORS`) and its predictive check (`check.predictive_check`), or
