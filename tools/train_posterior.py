@@ -7,10 +7,14 @@
     python tools/train_posterior.py out/population --out vfensemble/data/posterior \
         --pool out/est_s1 out/est_s2 out/est_s3 out/est_s4     # (the shipped: --epochs 25
         # --batch 2048 --lr 3e-3 for every seed)
-    # The per-fold prior's estimator (docs/posterior.md, section 5): one network on 10^6
+    # The per-fold prior's estimator (docs/posterior.md, section 5): five networks on 10^6
     vfensemble sweep benchmarks/specs/population_perfold_1e6.toml --out out/perfold_1e6
+    for s in 1 2 3 4; do python tools/train_posterior.py out/perfold_1e6 \
+        --name population_perfold --epochs 30 --batch 4096 --lr 3e-3 --seed $s --no-bank \
+        --out out/perfold_s$s; done
     python tools/train_posterior.py out/perfold_1e6 --name population_perfold \
-        --out vfensemble/data/posterior --epochs 30 --batch 4096 --lr 3e-3 --seed 0
+        --out vfensemble/data/posterior --epochs 30 --batch 4096 --lr 3e-3 --seed 0 \
+        --pool out/perfold_s1 out/perfold_s2 out/perfold_s3 out/perfold_s4
 
 The training set is every sustained member of the sweep (a member that does not sustain
 has no waveform to see; the sustained fraction is reported) and its mirror image (left and
@@ -257,7 +261,8 @@ def pool(out: Path, name: str, folders: list[Path]) -> None:
     path.write_text(json.dumps(meta, indent=1) + "\n")
 
 
-TEMPERATURES = (1.0, 1.05, 1.1, 1.15, 1.2, 1.3)
+# Below 1 for a pool: its mixture of networks that disagree is wider than each network.
+TEMPERATURES = tuple(round(0.85 + 0.025 * i, 3) for i in range(19))  # 0.85, 0.875, ..., 1.3
 LEVELS = (0.5, 0.8, 0.95)
 
 
