@@ -27,41 +27,29 @@ import json
 from pathlib import Path
 
 import numpy as np
-from typer.testing import CliRunner
+from clip_posterior import extract_target
 
-from vfensemble.cli import app
+from vfensemble.io import write_json_atomic
 
 SEGMENTS = ("ventral", "medial", "dorsal")
 PERCENTILES = (10, 50, 90)
 
 
 def real_clips(clips: Path, work: Path, length_cm: float) -> list[dict]:
-    """Every clip the posterior answers (`extract` and the waveform reader accept it, no
-    edge is constant): name, diagnosis, frame rate (Hz) and its first 30 frames (30, 6)
-    in cm."""
-    from vfensemble.cli.tune import load_target
-    from vfensemble.errors import VfError
-
+    """The clips of benchmarks/clip_posterior.py's 54 (`extract` and the waveform reader
+    accept them; those with an edge the segmentation holds constant, on which the chain's
+    predictive check fails, docs/real_clips.md, are left out as there): name, diagnosis,
+    frame rate (Hz) and the first 30 frames (30, 6) in cm."""
     out = []
     for video in sorted(clips.glob("clip*.mp4"), key=lambda p: int(p.stem[4:])):
-        meta = json.loads(video.with_suffix(".meta").read_text())
-        folder = work / video.stem
-        if not (folder / "waveforms.csv").exists():
-            r = CliRunner().invoke(app, ["extract", str(video), "--out", str(folder)])
-            if r.exit_code != 0:
-                continue
-        side = json.loads((folder / "waveforms.json").read_text())
-        try:
-            wf = load_target(folder / "waveforms.csv", length_cm / side["axis"]["length_px"])
-        except VfError:
+        row, wf = extract_target(video, work, length_cm)
+        if wf is None:
             continue
         frames = np.asarray(wf.data, dtype=np.float64)[:30]
-        if np.ptp(frames, axis=0).min() == 0:  # an edge held constant: the posterior refuses
+        if np.ptp(frames, axis=0).min() == 0:
             continue
-        out.append({"clip": video.stem,
-                    "diagnosis": (meta.get("Subject disorder status") or "").strip(),
-                    "fs_hz": float(meta["Sampling rate (Hz)"]),
-                    "frames": frames})
+        out.append({"clip": row["clip"], "diagnosis": row["diagnosis"],
+                    "fs_hz": float(row["fs_hz"]), "frames": frames})
     return out
 
 
@@ -153,10 +141,7 @@ def main() -> None:
                                                   healthy, est)},
         "glottal_length_cm": args.glottal_length_cm,
     }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.json.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=1) + "\n")
-    tmp.replace(args.json)
+    write_json_atomic(args.json, result)
     print(json.dumps(result, indent=1))
 
 

@@ -24,30 +24,40 @@ from vfensemble.cli import app
 FALSE_ALARM_P = 0.8
 
 
-def run_clip(video: Path, work: Path, length_cm: float) -> dict:
+def extract_target(video: Path, work: Path, length_cm: float) -> tuple[dict, object | None]:
+    """(row, waveform in cm or None) of a clip: `extract` into work/<clip>, the scale from
+    the assumed glottal length over the sidecar's axis, then the waveform `tune` reads
+    (`load_target`); a refusal is the row's "refused" and None."""
     from vfensemble.cli.tune import load_target
     from vfensemble.errors import VfError
-    from vfensemble.posterior.report import posterior_answer
 
     meta = json.loads(video.with_suffix(".meta").read_text())
     row = {"clip": video.stem, "diagnosis": (meta.get("Subject disorder status") or "").strip(),
            "fs_hz": meta.get("Sampling rate (Hz)")}
-    t0 = time.perf_counter()
     r = CliRunner().invoke(app, ["extract", str(video), "--out", str(work / video.stem)])
     row["extract_rc"] = r.exit_code
     if r.exit_code != 0:
         row["refused"] = (r.stderr or r.stdout).strip().splitlines()[-1:]
-        return row
+        return row, None
     wave = work / video.stem / "waveforms.csv"
     side = json.loads(wave.with_suffix(".json").read_text())
     cm_per_px = length_cm / side["axis"]["length_px"]
     row["cm_per_px"] = cm_per_px
-    t1 = time.perf_counter()
     try:
-        target = load_target(wave, cm_per_px)
+        return row, load_target(wave, cm_per_px)
     except VfError as exc:
         row["refused"] = str(exc)
+        return row, None
+
+
+def run_clip(video: Path, work: Path, length_cm: float) -> dict:
+    from vfensemble.posterior.report import posterior_answer
+
+    t0 = time.perf_counter()
+    row, target = extract_target(video, work, length_cm)
+    if target is None:
         return row
+    t1 = time.perf_counter()
     post, block = posterior_answer(target)
     row["posterior_s"] = time.perf_counter() - t1
     row["extract_s"] = t1 - t0
