@@ -1,14 +1,21 @@
 """Calibration of the amortized posterior (docs/posterior.md): on held-out simulated
-patients drawn from the prior and never trained on (benchmarks/specs/population_heldout.toml,
-seed 7; 1 px noise, 256 ms at 2000 frames/s), the expected coverage of the 50/80/95 %
-highest-density regions (Hermans et al. 2022), SBC rank histograms of Q_lr and Q_ap
-(Talts et al. 2018), the top-class accuracy and Brier score against the prior's base
-rates, the mean region widths; the same on the 8 calibration twins beside the profile
-region's numbers (benchmarks/results/region_calibration.jsonl) and on the thesis twins;
-the inference time with the predictive check. Writes
-benchmarks/results/posterior_calibration.json and docs/posterior_calibration.png.
+patients drawn from the prior and never trained on (by default the per-fold prior's
+benchmarks/specs/population_perfold_heldout.toml; 1 px noise, 256 ms at 2000 frames/s),
+the expected coverage of the 50/80/95 % highest-density regions (Hermans et al. 2022),
+SBC rank histograms of Q_lr and Q_ap (Talts et al. 2018), the top-class accuracy and
+Brier score against the prior's base rates, the mean region widths; the same on the 8
+calibration twins beside the profile region's numbers
+(benchmarks/results/region_calibration.jsonl) and on the thesis twins; the inference
+time with the predictive check. Writes benchmarks/results/posterior_perfold_calibration.json
+and docs/posterior_calibration_perfold.png.
 
-    python benchmarks/posterior_calibration.py [--heldout out/population_heldout]
+    vfensemble sweep benchmarks/specs/population_perfold_heldout.toml --out out/perfold_heldout
+    python benchmarks/posterior_calibration.py --training out/perfold_1e6
+    # the second prior's estimator:
+    python benchmarks/posterior_calibration.py --estimator population \
+        --heldout out/population_heldout --heldout-spec benchmarks/specs/population_heldout.toml \
+        --training out/population --json benchmarks/results/posterior_calibration.json \
+        --figure docs/posterior_calibration.png --prior-figure docs/posterior_prior.png
 """
 
 from __future__ import annotations
@@ -217,7 +224,7 @@ def figure(res: dict, ev: dict, probs: np.ndarray, truth: np.ndarray, path: Path
     fig.savefig(path, dpi=110)
 
 
-def check_false_alarms(path: Path, n: int) -> dict:
+def check_false_alarms(path: Path, spec: Path, n: int, estimator: str) -> dict:
     """The predictive check on the first n held-out patients (in the population by
     construction): the fraction it fails is its false-alarm rate, the fraction of ordinary
     patients `tune` would send to the profile region."""
@@ -225,10 +232,11 @@ def check_false_alarms(path: Path, n: int) -> dict:
     from vfensemble.posterior.check import load_bank, predictive_check
 
     init("cpu", None)
-    df, _ = heldout(path)
+    df, _ = heldout(path, spec)
     ok = df["sustained"].to_numpy() & np.isfinite(df[list(FEATURES)].to_numpy()).all(axis=1)
     feats = df.loc[ok, list(FEATURES)].to_numpy(dtype=np.float64)[:n]
-    est, bank = load_estimator(), load_bank()
+    est = load_estimator(estimator)
+    bank = load_bank(est.meta["name"])
     p, wall = [], []
     for i, f in enumerate(feats):
         c = predictive_check(None, est, bank, seed=i, feats=f)
@@ -284,20 +292,22 @@ def prior_figure(sweep: Path, path: Path) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--heldout", type=Path, default=ROOT / "out" / "population_heldout")
-    ap.add_argument("--json", type=Path,
-                    default=ROOT / "benchmarks" / "results" / "posterior_calibration.json")
-    ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "posterior_calibration.png")
-    ap.add_argument("--training", type=Path, default=ROOT / "out" / "population")
-    ap.add_argument("--prior-figure", type=Path, default=ROOT / "docs" / "posterior_prior.png",
+    ap.add_argument("--heldout", type=Path, default=ROOT / "out" / "perfold_heldout")
+    ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results"
+                    / "posterior_perfold_calibration.json")
+    ap.add_argument("--figure", type=Path,
+                    default=ROOT / "docs" / "posterior_calibration_perfold.png")
+    ap.add_argument("--training", type=Path, default=ROOT / "out" / "perfold_1e6")
+    ap.add_argument("--prior-figure", type=Path,
+                    default=ROOT / "docs" / "posterior_prior_perfold.png",
                     help="where the prior's implied (Q_lr, Q_ap) of --training is drawn")
     ap.add_argument("--check-patients", type=int, default=0,
                     help="only run the predictive check on the first N held-out patients "
                          "(its false-alarm rate) and add it to an existing --json")
-    ap.add_argument("--estimator", default="population",
+    ap.add_argument("--estimator", default="population_perfold",
                     help="a shipped estimator's name or a candidate's .npz (its .json beside)")
     ap.add_argument("--heldout-spec", type=Path,
-                    default=ROOT / "benchmarks/specs/population_heldout.toml",
+                    default=ROOT / "benchmarks/specs/population_perfold_heldout.toml",
                     help="the held-out patients' sweep (the estimator's prior, another seed)")
     ap.add_argument("--markdown", action="store_true",
                     help="print the docs tables of an existing --json and stop")
@@ -307,7 +317,8 @@ def main() -> None:
         return
     if args.check_patients:
         res = json.loads(args.json.read_text())
-        res["predictive_check_heldout"] = check_false_alarms(args.heldout, args.check_patients)
+        res["predictive_check_heldout"] = check_false_alarms(
+            args.heldout, args.heldout_spec, args.check_patients, args.estimator)
         write_json_atomic(args.json, res)
         print(json.dumps(res["predictive_check_heldout"], indent=1))
         return

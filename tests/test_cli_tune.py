@@ -339,7 +339,8 @@ def test_tune_leads_with_the_posterior(post_out):
     post = rep["posterior"]
     assert set(post) >= {"method", "prior", "regions", "class_probabilities",
                          "predictive_check"}
-    assert "population" in post["prior"] and post["predictive_check"]["passed"] is True
+    assert post["prior"].startswith("population_perfold (") and post["estimator"] == (
+        "population_perfold") and post["predictive_check"]["passed"] is True
     for lv in ("0.5", "0.95"):
         r = post["regions"][lv]
         assert r["Q_lr"][0] <= r["Q_lr"][1] and r["Q_ap"][0] <= r["Q_ap"][1]
@@ -383,28 +384,28 @@ def test_an_unsupported_frame_rate_falls_back_to_the_profile_region(tmp_path):
                  "--out", tmp_path / "o")
     assert res.exit_code == 0, res.output
     assert ("posterior: refused (" in res.stdout and "frame rate 10000 Hz" in res.stdout
-            and "3000-8000 Hz with 30 frames or more (clip30)" in res.stdout
+            and "3000-8000 Hz with 30 frames or more (clip30_perfold)" in res.stdout
             and "the profile region answers" in res.stdout)
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
     assert rep["posterior"]["predictive_check"]["passed"] is False
     assert "asymmetry_region" in rep
 
 
-def test_the_prior_option_answers_under_the_per_fold_prior(tmp_path):
+def test_the_prior_option_answers_under_the_second_prior(tmp_path):
     from vfensemble.cli.tune import PriorName
     from vfensemble.posterior.api import PRIORS
 
     assert tuple(p.value for p in PriorName) == PRIORS  # every shipped prior, default first
     res = invoke(POST_CAL, "--subject", "H1", "--method", "thesis", "--prior",
-                 "population_perfold", "--noise-px", 1, "--out", tmp_path / "o")
+                 "population", "--noise-px", 1, "--out", tmp_path / "o")
     assert res.exit_code == 0, res.output
     lines = res.stdout.splitlines()
-    assert lines[1] == ("  prior population_perfold "
-                        "(vfensemble/data/priors/population_perfold.toml)")
+    # The summary names the prior where it is not the default.
+    assert lines[1] == "  prior population (vfensemble/data/priors/population.toml)"
     assert lines[2].startswith("  posterior 50% region: Q_lr [")
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
-    assert rep["posterior"]["estimator"] == "population_perfold"
-    assert rep["posterior"]["prior"].startswith("population_perfold (")
+    assert rep["posterior"]["estimator"] == "population"
+    assert rep["posterior"]["prior"].startswith("population (")
     bad = invoke(POST_CAL, "--prior", "perfold", "--out", tmp_path / "b")
     assert bad.exit_code == 2 and "'--prior'" in bad.stderr
     assert not (tmp_path / "b").exists()

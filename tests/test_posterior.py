@@ -232,35 +232,40 @@ def test_posterior_of_a_twin_has_nested_regions_and_class_probabilities(twin):
     assert np.array_equal(post.samples, again.samples)
 
 
-def test_the_per_fold_prior_answers_under_its_own_estimator(twin):
+def test_the_per_fold_prior_is_the_default_and_the_second_prior_answers_on_request(twin):
     from pathlib import Path
 
     from vfensemble.posterior import posterior
     from vfensemble.posterior.api import PRIORS, select_estimator
     from vfensemble.sweep.spec import load_spec
 
-    assert PRIORS == ("population", "population_perfold")
-    est = select_estimator(2000.0, 512, prior="population_perfold")
+    assert PRIORS == ("population_perfold", "population")
+    est = select_estimator(2000.0, 512)
     assert est.meta["name"] == est.meta["prior"] == "population_perfold"
     assert est.meta["prior_file"] == "priors/population_perfold.toml"
     # Trained on the repository's 10^6-member sweep of the shipped prior file as it is.
     spec = Path(__file__).resolve().parent.parent / "benchmarks/specs/population_perfold_1e6.toml"
     assert est.meta["sweep_fingerprint"] == load_spec(spec).fingerprint
     assert est.meta["sweep_members"] == 1_000_000
-    post = posterior(twin, prior="population_perfold", samples=3000)
+    post = posterior(twin, samples=3000)
     assert post.estimator is est and "population_perfold (" in post.to_dict()["prior"]
-    r50, r95 = post.regions[0.5], post.regions[0.95]
-    assert r95.q_lr[0] <= r50.q_lr[0] <= r50.q_lr[1] <= r95.q_lr[1]
-    assert r95.q_ap[0] <= r50.q_ap[0] <= r50.q_ap[1] <= r95.q_ap[1]
-    assert sum(post.class_probabilities.values()) == pytest.approx(1.0)
-    # Its answer is its own: another prior, other draws.
-    assert not np.array_equal(post.samples, posterior(twin, samples=3000).samples)
-    with pytest.raises(WaveformError, match=r"4000 Hz, 30 frames \(7.5 ms\); the posterior "
-                       r"estimators under the prior population_perfold support 2000 Hz with "
-                       r"512 frames \(256 ms\) or more \(population_perfold\)"):
-        select_estimator(4000.0, 30, prior="population_perfold")
+    # The second prior answers with its own estimator, and its answer is its own.
+    other = posterior(twin, prior="population", samples=3000)
+    assert other.estimator.meta["name"] == other.estimator.meta["prior"] == "population"
+    assert other.to_dict()["prior"].startswith("population (")
+    assert not np.array_equal(post.samples, other.samples)
+    for p in (post, other):
+        r50, r95 = p.regions[0.5], p.regions[0.95]
+        assert r95.q_lr[0] <= r50.q_lr[0] <= r50.q_lr[1] <= r95.q_lr[1]
+        assert r95.q_ap[0] <= r50.q_ap[0] <= r50.q_ap[1] <= r95.q_ap[1]
+        assert sum(p.class_probabilities.values()) == pytest.approx(1.0)
+    with pytest.raises(WaveformError, match=r"10000 Hz, 30 frames \(3 ms\); the posterior "
+                       r"estimators under the prior population support 2000 Hz with "
+                       r"512 frames \(256 ms\) or more \(population\) or 3000-8000 Hz with "
+                       r"30 frames or more \(clip30\)"):
+        select_estimator(10000.0, 30, prior="population")
     with pytest.raises(SpecError, match=r"prior 'nope': no shipped estimator answers under "
-                                        r"it \(shipped: population, population_perfold\)"):
+                                        r"it \(shipped: population_perfold, population\)"):
         select_estimator(2000.0, 512, prior="nope")
 
 
@@ -343,7 +348,7 @@ def test_answer_block_passes_on_a_twin_and_refuses_another_rate(twin, tmp_path):
     fast = Waveform(twin.time_ms, twin.data, twin.channels, 10000.0, "cm")
     none, refused = posterior_answer(fast)
     assert none is None and refused["predictive_check"]["passed"] is False
-    assert "support 2000 Hz with 512 frames (256 ms) or more (population)" in refused[
+    assert "support 2000 Hz with 512 frames (256 ms) or more (population_perfold)" in refused[
         "refused"]
     assert "refused" in posterior_lines(refused)[0]
 
@@ -354,7 +359,7 @@ def test_the_check_of_features_alone_has_no_time_domain_misfit(twin):
     from vfensemble.posterior.check import predictive_check
 
     init("cpu", None)
-    est = load_estimator()
+    est = load_estimator("population_perfold")
     f = features(twin.data[None, :512], 2000.0)[0]
     c = predictive_check(None, est, k=40, feats=f)
     assert c["passed"] and "best_misfit_px" not in c and c["replicates"] == 40

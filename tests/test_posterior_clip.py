@@ -1,4 +1,5 @@
-"""The real-clip posterior (`clip30`) and the camera settings (vfensemble/posterior/settings.py):
+"""The real-clip posterior (`clip30_perfold`; `clip30` under the second prior) and the
+camera settings (vfensemble/posterior/settings.py):
 clip features on 30 frames, probes along the glottis, the estimator chosen from the
 waveform's frame rate and length, and a healthy 30-frame clip that the classes cannot be
 told from."""
@@ -71,22 +72,42 @@ def test_the_estimator_is_chosen_from_the_frame_rate_and_length():
     from vfensemble.posterior.api import select_estimator
 
     clip = select_estimator(4000.0, 30)
-    assert clip.meta["name"] == "clip30"
+    assert clip.meta["name"] == "clip30_perfold" and clip.meta["prior"] == "population_perfold"
     # It reads the clip features, 30 frames, over the rate range it was trained on.
     assert clip.meta["features"] == list(feature_names("clip"))
     assert clip.meta["frames"] == 30 and clip.meta["frame_rate_hz"] == [3000.0, 8000.0]
     assert 0.0 < clip.meta["separation_min"] < 1.0
-    assert select_estimator(3000.0, 64).meta["name"] == "clip30"
-    assert select_estimator(2000.0, 512).meta["name"] == "population"
+    assert select_estimator(3000.0, 64).meta["name"] == "clip30_perfold"
+    assert select_estimator(2000.0, 512).meta["name"] == "population_perfold"
+    # Under the second prior, its own two.
+    assert select_estimator(4000.0, 30, prior="population").meta["name"] == "clip30"
+    assert select_estimator(2000.0, 512, prior="population").meta["name"] == "population"
     msg = (r"frame rate 10000 Hz, 30 frames \(3 ms\); the posterior estimators support "
-           r"2000 Hz with 512 frames \(256 ms\) or more \(population\) or 3000-8000 Hz with "
-           r"30 frames or more \(clip30\)")
+           r"2000 Hz with 512 frames \(256 ms\) or more \(population_perfold\) or 3000-8000 Hz "
+           r"with 30 frames or more \(clip30_perfold\)")
     with pytest.raises(WaveformError, match=msg):
         select_estimator(10000.0, 30)
     with pytest.raises(WaveformError, match=r"frame rate 2000 Hz, 300 frames"):
         select_estimator(2000.0, 300)
     with pytest.raises(WaveformError, match=r"4000 Hz, 20 frames"):
         select_estimator(4000.0, 20)
+
+
+def test_every_shipped_estimator_was_trained_under_its_prior_file_as_shipped():
+    """An estimator's training patients (and its check's bank, which regenerates them by
+    id) were drawn from the prior file that ships beside it, byte for byte."""
+    from vfensemble.posterior.api import PRIORS, SHIPPED
+    from vfensemble.posterior.check import load_bank, prior_sha256
+    from vfensemble.posterior.estimator import load_estimator
+
+    assert {load_estimator(n).meta["prior"] for n in SHIPPED} == set(PRIORS)
+    for name in SHIPPED:
+        meta = load_estimator(name).meta
+        bank = load_bank(name).meta
+        assert bank["prior"] == meta["prior"] and bank["prior_sha256"] == prior_sha256(
+            meta["prior"]), name
+        if "generator" in meta:  # a camera setting's (tools/simulate_settings.py)
+            assert meta["generator"]["prior_sha256"] == bank["prior_sha256"], name
 
 
 @pytest.fixture(scope="module")
@@ -109,12 +130,12 @@ def test_a_healthy_clip_gets_no_confident_pathology(healthy_clip):
     from vfensemble.posterior import posterior
 
     post = posterior((healthy_clip, 4000.0), samples=3000)
-    assert post.estimator.meta["name"] == "clip30"
+    assert post.estimator.meta["name"] == "clip30_perfold"
     probs = post.class_probabilities
     assert sum(probs.values()) == pytest.approx(1.0)
     assert max(p for c, p in probs.items() if c != "healthy") < 0.8
     d = post.to_dict()
-    assert d["estimator"] == "clip30" and isinstance(d["separates_classes"], bool)
+    assert d["estimator"] == "clip30_perfold" and isinstance(d["separates_classes"], bool)
     assert d["class_information"] == pytest.approx(post.class_information)
     # A longer clip is read over its first 30 frames, said in the notes.
     longer = posterior((np.concatenate([healthy_clip, healthy_clip]), 4000.0), samples=500)
@@ -129,7 +150,7 @@ def test_the_answer_block_of_a_clip_runs_its_predictive_check(healthy_clip):
                   ("left_ventral", "left_medial", "left_dorsal", "right_ventral",
                    "right_medial", "right_dorsal"), 4000.0, "cm")
     post, block = posterior_answer(wf)
-    assert post is not None and block["estimator"] == "clip30"
+    assert post is not None and block["estimator"] == "clip30_perfold"
     chk = block["predictive_check"]
     assert chk["sustained_replicates"] >= 20 and 0.0 <= chk["p_value"] <= 1.0
     lines = posterior_lines(block)
@@ -149,7 +170,7 @@ def test_the_population_answer_is_the_prior_on_the_plane():
     from vfensemble.posterior.estimator import load_estimator
     from vfensemble.posterior.unread import population_posterior
 
-    est = load_estimator("clip30")
+    est = load_estimator("clip30_perfold")
     pop = population_posterior(est)
     assert pop.class_probabilities == est.meta["class_base_rates"]
     assert pop.class_information == 0.0 and not pop.separates

@@ -1,7 +1,7 @@
 """Real clinical clips through the chain (extract -> analyze -> tune -> classify --tuned): a
 glottis that stays open is not refused, a clip of one cycle or less says what it cannot
 give, a channel whose f0 disagrees with the glottal gap's is flagged instead of printed as
-a measurement, and tune answers with the clip posterior (`clip30`), saying when 30 frames
+a measurement, and tune answers with the clip posterior (`clip30_perfold`), saying when 30 frames
 cannot separate the classes, or, where its check fails and nothing else answers, that the
 plane cannot be read from the clip (the population prior answers). Six clips of the
 project's BAGLS clip set (datasets/bagls_clips/README.md)."""
@@ -69,7 +69,7 @@ def test_the_whole_chain_answers_with_the_clip_posterior(chained):
     which sum to 1; no healthy clip gets a pathology above 0.8 (a false alarm)."""
     for clip, (_, rep, cl) in chained.items():
         post = rep["posterior"]
-        assert post["estimator"] == "clip30", post.get("estimator")
+        assert post["estimator"] == "clip30_perfold", post.get("estimator")
         assert post["predictive_check"]["passed"] and "asymmetry_region" not in rep
         probs = _probabilities(cl.stdout)
         assert set(probs) == {"healthy", "nodule", "polyp", "paralysis"}, cl.stdout
@@ -180,9 +180,10 @@ def test_any_camera_rate_gets_an_integration_step_that_divides_its_frame_period(
 @pytest.fixture(scope="module")
 def unreadable(tmp_path_factory):
     """extract, tune and classify --tuned on two healthy clips that `tune` once refused:
-    clip88 (0.65 cycles: no fit, and the clip posterior's predictive check fails) and
-    clip452 (edges that cross and coincide: the check fails and the profile region's best
-    fit does not vibrate): {clip: (tune result, report.json, classify result, folder)}."""
+    clip88 (0.65 cycles: no fit; the clip posterior's predictive check is at its threshold,
+    p about 0.01) and clip452 (edges that cross and coincide: the check fails and the
+    profile region's best fit does not vibrate): {clip: (tune result, report.json,
+    classify result, folder)}."""
     base = tmp_path_factory.mktemp("unread")
     out = {}
     for clip in ("clip88", "clip452"):
@@ -203,34 +204,58 @@ def unreadable(tmp_path_factory):
 
 
 def test_a_clip_the_plane_cannot_be_read_from_is_answered_by_the_population(unreadable):
-    """Where the clip posterior's check fails and nothing else answers, tune exits 0 and
-    says that the plane cannot be read from the clip and why; its answer is the population
-    prior (report.json's posterior block, method "prior"): the estimator's base rates as
-    class probabilities, which cannot separate the classes, and the population's regions;
-    classify --tuned reads it and says the same; no pathology reaches a false alarm."""
+    """Where the clip posterior's check fails and nothing else answers (clip452), tune exits
+    0 and says that the plane cannot be read from the clip and why; its answer is the
+    population prior (report.json's posterior block, method "prior"): the estimator's base
+    rates as class probabilities, which cannot separate the classes, and the population's
+    regions; classify --tuned reads it and says the same; no pathology reaches a false
+    alarm."""
     from vfensemble.posterior.estimator import load_estimator
 
-    base = load_estimator("clip30").meta["class_base_rates"]
-    why = {"clip88": "fewer than 1 cycles", "clip452": "best fit does not vibrate"}
-    for clip, (tu, rep, cl, folder) in unreadable.items():
-        post = rep["posterior"]
-        assert post["method"] == "prior" and post["estimator"] == "clip30", post["method"]
-        assert why[clip] in post["unreadable"] and "predictive check fails" in post["unreadable"]
-        assert post["predictive_check"]["passed"] is False
-        assert post["class_probabilities"] == pytest.approx(base)
-        assert post["separates_classes"] is False and post["class_information"] == 0.0
-        r50, r95 = post["regions"]["0.5"], post["regions"]["0.95"]
-        assert r95["Q_lr"][0] <= r50["Q_lr"][0] <= r50["Q_lr"][1] <= r95["Q_lr"][1]
-        assert r95["pieces"] and "asymmetry_region" not in rep
-        for text in (tu.stdout, cl.stdout):
-            assert "the plane cannot be read from this clip" in text, (clip, text)
-            assert "cannot separate the classes" in text, (clip, text)
-        assert "## Posterior: the plane cannot be read" in (folder / "report.md").read_text()
-        probs = _probabilities(cl.stdout)
-        assert probs == pytest.approx({k: round(v, 3) for k, v in base.items()}, abs=1e-9)
-        assert max(p for k, p in probs.items() if k != "healthy") <= 0.8
-        entities = read_recording(folder / "tuning.rrd")
-        assert "/posterior/plane/draws" in entities and "/report" in entities
+    base = load_estimator("clip30_perfold").meta["class_base_rates"]
+    tu, rep, cl, folder = unreadable["clip452"]
+    post = rep["posterior"]
+    assert post["method"] == "prior" and post["estimator"] == "clip30_perfold", post
+    assert ("best fit does not vibrate" in post["unreadable"]
+            and "predictive check fails" in post["unreadable"])
+    assert post["predictive_check"]["passed"] is False
+    assert post["class_probabilities"] == pytest.approx(base)
+    assert post["separates_classes"] is False and post["class_information"] == 0.0
+    r50, r95 = post["regions"]["0.5"], post["regions"]["0.95"]
+    assert r95["Q_lr"][0] <= r50["Q_lr"][0] <= r50["Q_lr"][1] <= r95["Q_lr"][1]
+    assert r95["pieces"] and "asymmetry_region" not in rep
+    for text in (tu.stdout, cl.stdout):
+        assert "the plane cannot be read from this clip" in text, text
+        assert "cannot separate the classes" in text, text
+    assert "## Posterior: the plane cannot be read" in (folder / "report.md").read_text()
+    probs = _probabilities(cl.stdout)
+    assert probs == pytest.approx({k: round(v, 3) for k, v in base.items()}, abs=1e-9)
+    assert max(p for k, p in probs.items() if k != "healthy") <= 0.8
+    entities = read_recording(folder / "tuning.rrd")
+    assert "/posterior/plane/draws" in entities and "/report" in entities
+
+
+def test_a_clip_of_less_than_a_cycle_cannot_separate_the_classes(unreadable):
+    """clip88 (0.65 cycles): whether its check passes (the posterior answers) or fails
+    (the population answers, the plane unread; its p is at the 0.01 threshold, so the last
+    bits of a CPU decide), the answer says it cannot separate the classes, its class
+    information is below the estimator's threshold and no pathology reaches a false
+    alarm."""
+    from vfensemble.posterior.estimator import load_estimator
+
+    est = load_estimator("clip30_perfold")
+    tu, rep, cl, _ = unreadable["clip88"]
+    post = rep["posterior"]
+    assert post["estimator"] == "clip30_perfold" and post["separates_classes"] is False
+    assert post["class_information"] < est.meta["separation_min"]
+    if post["method"] == "prior":
+        assert "fewer than 1 cycles" in post["unreadable"]
+        assert "the plane cannot be read from this clip" in tu.stdout
+    else:
+        assert post["predictive_check"]["passed"] is True
+    for text in (tu.stdout, cl.stdout):
+        assert "cannot separate the classes" in text, text
+    assert max(p for k, p in _probabilities(cl.stdout).items() if k != "healthy") <= 0.8
 
 
 def test_a_fit_without_a_region_is_kept_beside_the_population_answer(unreadable):

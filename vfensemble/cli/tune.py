@@ -33,8 +33,8 @@ class RegionMethod(StrEnum):
 class PriorName(StrEnum):
     """The shipped priors a posterior estimator answers under (`posterior.api.PRIORS`)."""
 
-    population = "population"
     population_perfold = "population_perfold"
+    population = "population"
 
 
 class Model(StrEnum):
@@ -174,15 +174,16 @@ def tune(
                                           "Marquardt iterations of the profiles."),
     region_method: RegionMethod = typer.Option(
         RegionMethod.posterior, "--region-method", help="posterior: the amortized posterior "
-        "of the plane under the shipped population prior (docs/posterior.md; seconds), with "
+        "of the plane under the shipped population prior (--prior; docs/posterior.md; "
+        "seconds), with "
         "the profile region only where its predictive check fails or the waveform is not "
         "one it supports; profile: the prior-free profile-likelihood region (minutes); "
         "both: the two side by side (report, summary and tuning.rrd)."),
     prior: PriorName = typer.Option(
-        PriorName.population, "--prior", help="The posterior's population prior: "
-        "population (each Appendix A set's shape along the glottis with its folds "
-        "averaged) or population_perfold (each set's shape per fold; 2000 Hz, 256 ms "
-        "only); docs/posterior.md, section 5."),
+        PriorName.population_perfold, "--prior", help="The posterior's population prior: "
+        "population_perfold (each Appendix A set's shape along the glottis, per fold) or "
+        "population (each set's shape with its folds averaged); docs/posterior.md, "
+        "sections 1 and 5."),
     out: Path = typer.Option(None, "--out", help=OUT_HELP),
 ) -> None:
     """Tune a parameter set and the region of the asymmetry plane the waveform allows;

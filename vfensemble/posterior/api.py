@@ -92,11 +92,11 @@ class Posterior:
 
 
 #: The shipped estimators, in the order `select_estimator` tries them.
-SHIPPED = ("population", "clip30", "population_perfold")
+SHIPPED = ("population_perfold", "clip30_perfold", "population", "clip30")
 #: The shipped priors some estimator answers under (`tune --prior`), the default first:
-#: `population` (each Appendix A set's shape with its folds averaged) and
-#: `population_perfold` (each set's shape per fold, docs/posterior.md section 5).
-PRIORS = ("population", "population_perfold")
+#: `population_perfold` (each Appendix A set's shape per fold, docs/posterior.md section 5)
+#: and `population` (each set's shape with its folds averaged).
+PRIORS = ("population_perfold", "population")
 
 
 def _rate_range(meta: dict[str, Any]) -> tuple[float, float]:

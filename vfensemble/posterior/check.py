@@ -47,7 +47,7 @@ class Bank:
         return (z - self.mean) @ self.components.T
 
 
-def load_bank(name: str = "population") -> Bank:
+def load_bank(name: str) -> Bank:
     path = MODELS_DIR / f"{name}_bank.npz"
     with np.load(path) as z:
         return Bank(z["ids"].astype(np.int64), z["coords"].astype(np.float64),

@@ -131,7 +131,7 @@ def heads(out: np.ndarray, k: int, eps: float) -> Mixture:
     return Mixture(wts, means, chol, eps)
 
 
-def load_estimator(name: str = "population") -> Estimator:
+def load_estimator(name: str) -> Estimator:
     """The shipped estimator `name` (or a path to its .npz, the .json beside it)."""
     p = Path(name)
     npz = p if p.suffix == ".npz" and p.is_file() else MODELS_DIR / f"{name}.npz"
