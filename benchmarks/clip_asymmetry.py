@@ -1,8 +1,8 @@
-"""Why real clips read as pathology under `clip30` (docs/posterior.md, section 10): the
-left/right asymmetry of the edges the segmentation extracts from real BAGLS clips, beside
-that of the simulated patients `clip30` was trained on, and the clip posterior of the real
-clips after removing, in turn, what the glottal axis and the folds' left/right difference
-put into the waveform.
+"""Why real clips read as pathology under the clip estimator (docs/posterior.md, section
+8): the left/right asymmetry of the edges the segmentation extracts from real BAGLS clips,
+beside that of the simulated patients the estimator (`--estimator`, default
+`clip30_perfold`) was trained on, and its posterior of the real clips after removing,
+in turn, what the glottal axis and the folds' left/right difference put into the waveform.
 
 Per real clip (the chain of benchmarks/clip_posterior.py: `extract`, the waveform in cm at
 an assumed 1.5 cm glottis, the first 30 frames) and per simulated patient of a
@@ -15,9 +15,12 @@ each segment's edges shifted so that their mean midline is 0 (an axis off the fo
 midline), and with both folds replaced by their mean half-opening (no left/right
 difference at all).
 
-    python tools/simulate_settings.py out/settings --members 50000 --settings clip30
-    python benchmarks/clip_asymmetry.py --clips .../bagls_clips_dev --settings out/settings \
+    python tools/simulate_settings.py out/settings_pf --members 50000 --settings clip30 \
+        --prior population_perfold
+    python benchmarks/clip_asymmetry.py --clips .../bagls_clips_dev --settings out/settings_pf \
         [--json benchmarks/results/clip_asymmetry.json]
+    # under the second prior: out/settings (--prior population), --estimator clip30 \
+    #   --json benchmarks/results/clip_asymmetry_population.json
 """
 
 from __future__ import annotations
@@ -107,9 +110,11 @@ def main() -> None:
     ap.add_argument("--glottal-length-cm", type=float, default=1.5)
     ap.add_argument("--work", type=Path, default=Path("recordings/clip_asymmetry"))
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/clip_asymmetry.json"))
+    ap.add_argument("--estimator", default="clip30_perfold",
+                    help="a shipped clip estimator; --settings must hold its prior's patients")
     args = ap.parse_args()
     init("cpu", None)
-    est = _shipped("clip30")
+    est = _shipped(args.estimator)
     names = list(est.meta["features"])
     clips = real_clips(args.clips, args.work, args.glottal_length_cm)
     x = np.stack([c["frames"] for c in clips])
@@ -119,7 +124,10 @@ def main() -> None:
     spec, _, sub = read_generated(args.settings, "clip30")
     sim_names = list(spec["setting"]["feature_names"])
     if sim_names != names:
-        raise SystemExit(f"{args.settings}: its clip30 features are not the shipped clip30's")
+        raise SystemExit(f"{args.settings}: its clip30 features are not {args.estimator}'s")
+    if spec["prior"] != est.meta["prior"]:
+        raise SystemExit(f"{args.settings}: prior {spec['prior']!r}; {args.estimator} was "
+                         f"trained under {est.meta['prior']!r}")
     sim = asymmetry(sub[names].to_numpy(dtype=np.float64), names)
     sim_healthy = sub["label"].astype(str).to_numpy() == "healthy"
     table = {k: {"real_all": percentiles(real[k]), "real_healthy": percentiles(real[k][healthy]),
@@ -128,7 +136,8 @@ def main() -> None:
     mid = 0.5 * (x[..., :3] + x[..., 3:]).mean(axis=1, keepdims=True)  # (N, 1, 3)
     half = 0.5 * (x[..., 3:] - x[..., :3])
     result = {
-        "what": __doc__.splitlines()[0],
+        "what": __doc__.splitlines()[0], "estimator": args.estimator,
+        "prior": est.meta["prior"],
         "percentiles": list(PERCENTILES),
         "real_clips": len(clips), "real_healthy": int(healthy.sum()),
         "simulated": len(sub), "simulated_healthy": int(sim_healthy.sum()),

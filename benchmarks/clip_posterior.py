@@ -1,10 +1,11 @@
-"""The clip posterior (`clip30`, docs/posterior.md) on real BAGLS clips: per clip, extract
-(the shipped segmentation), the waveform in cm at an assumed glottal length (BAGLS gives no
-calibration: `--glottal-length-cm`, default 1.5 cm as benchmarks/real_clips.py), then
-`posterior.report.posterior_answer` (the estimator chosen from the frame rate and length,
-its predictive check): the class probabilities, whether the clip can separate the
-classes, the regions, the time. Summary: the healthy false-alarm rate (a pathology above
-0.8 on a clip the clinic calls healthy) and how many clips cannot separate the classes.
+"""The clip posterior (the default prior's `clip30_perfold`, docs/posterior.md) on real
+BAGLS clips: per clip, extract (the shipped segmentation), the waveform in cm at an assumed
+glottal length (BAGLS gives no calibration: `--glottal-length-cm`, default 1.5 cm as
+benchmarks/real_clips.py), then `posterior.report.posterior_answer` (the estimator chosen
+from the frame rate and length, its predictive check): the class probabilities, whether the
+clip can separate the classes, the regions, the time. Summary: the healthy false-alarm rate
+(a pathology above 0.8 on a clip the clinic calls healthy) and how many clips cannot
+separate the classes.
 
     python benchmarks/clip_posterior.py --clips .../bagls_clips_dev \
         [--only clip99,clip432] [--jsonl benchmarks/results/clip_posterior.jsonl]

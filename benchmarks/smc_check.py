@@ -15,6 +15,7 @@ draws, each run's particles, the truth).
 
     python benchmarks/smc_check.py [--twins C_healthy_2,C_nodule_1,...] [--runs 3]
         [--particles 256] [--moves 3] [--patients 0] [--patient-seed 11]
+        [--prior population_perfold]    # the shipped results: --prior population
 """
 
 from __future__ import annotations
@@ -57,15 +58,15 @@ def twin_case(name: str) -> dict[str, Any]:
             "Q_true": [meta["Q_lr"], meta["Q_ap"]], "edges": res.edges}
 
 
-def patient_cases(count: int, seed: int) -> list[dict[str, Any]]:
-    """`count` sustained patients drawn from the population prior (seed `seed`, never
+def patient_cases(count: int, seed: int, prior: str) -> list[dict[str, Any]]:
+    """`count` sustained patients drawn from the population `prior` (seed `seed`, never
     trained on), seen through its camera (1 px, 256 ms at 2000 frames/s)."""
     from vfensemble.plane.asymmetry import asymmetry_factors
     from vfensemble.plane.classify import default_classifier
     from vfensemble.posterior.observe import camera_frames, features
     from vfensemble.posterior.prior import load_prior
 
-    pr = load_prior("population")
+    pr = load_prior(prior)
     rng = np.random.default_rng(seed)
     ens, lat = pr.ensemble(8 * count, rng)
     dur = ONSET_MS[1] + pr.camera.duration_ms + 1.0
@@ -79,7 +80,7 @@ def patient_cases(count: int, seed: int) -> list[dict[str, Any]]:
     cases = []
     for i in np.flatnonzero(ok):
         try:  # the check is of the amortized answer: skip what it refuses
-            posterior((frames[i], pr.camera.frame_rate_hz))
+            posterior((frames[i], pr.camera.frame_rate_hz), prior=prior)
         except WaveformError:
             continue
         cases.append({"name": f"patient_{seed}_{i}", "frames": frames[i],
@@ -91,9 +92,9 @@ def patient_cases(count: int, seed: int) -> list[dict[str, Any]]:
     return cases
 
 
-def one_case(case: dict[str, Any], runs: int, particles: int, moves: int):
+def one_case(case: dict[str, Any], runs: int, particles: int, moves: int, prior: str):
     frames, fs, q_true = case["frames"], case["fs_hz"], case["Q_true"]
-    post = posterior((frames, fs))
+    post = posterior((frames, fs), prior=prior)
     lik = edge_log_likelihood(case["edges"], EDGES_FS_HZ, frames, fs, pixel_cm(frames), 1.0,
                               ONSET_MS)
     row: dict[str, Any] = {
@@ -107,8 +108,8 @@ def one_case(case: dict[str, Any], runs: int, particles: int, moves: int):
     samples = []
     for seed in range(runs):
         t0 = time.perf_counter()
-        res = tempered_smc(frames, fs, particles=particles, moves=moves, seed=seed,
-                           onset_ms=ONSET_MS,
+        res = tempered_smc(frames, fs, prior=prior, particles=particles, moves=moves,
+                           seed=seed, onset_ms=ONSET_MS,
                            log=lambda s, n=case["name"], r=seed: print(f"{n} run {r}: {s}",
                                                                         flush=True))
         ld = post.mixture.log_density_q(res.q[None])[0]
@@ -183,18 +184,21 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--particles", type=int, default=256)
     ap.add_argument("--moves", type=int, default=3)
+    ap.add_argument("--prior", default="population_perfold",
+                    help="the prior of both the SMC and the amortized posterior (the "
+                         "shipped smc_check*.json: population)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/smc_check.json")
     ap.add_argument("--figure", type=Path, default=ROOT / "docs/smc_check.png")
     a = ap.parse_args()
     init("cpu")
-    res: dict[str, Any] = {"machine": machine(), "particles": a.particles,
+    res: dict[str, Any] = {"machine": machine(), "prior": a.prior, "particles": a.particles,
                            "moves": a.moves, "runs": a.runs, "onset_ms": list(ONSET_MS),
                            "cases": []}
     cases = [twin_case(n) for n in a.twins.split(",") if n]
-    cases += patient_cases(a.patients, a.patient_seed) if a.patients else []
+    cases += patient_cases(a.patients, a.patient_seed, a.prior) if a.patients else []
     data = {}
     for case in cases:
-        row, samples, post = one_case(case, a.runs, a.particles, a.moves)
+        row, samples, post = one_case(case, a.runs, a.particles, a.moves, a.prior)
         res["cases"].append(row)
         data[case["name"]] = (samples, post)
         write_json_atomic(a.out, res)

@@ -85,7 +85,7 @@ def test_the_shape_source_keeps_or_averages_each_sets_folds():
 
 
 def test_camera_quantizes_to_the_pixel_and_starts_where_drawn():
-    pr = load_prior()
+    pr = load_prior("population_perfold")
     cam = pr.camera
     fs = cam.frame_rate_hz * cam.oversample
     n_fine = int(cam.simulate_ms * fs / 1000)

@@ -198,7 +198,7 @@ def prior_path(name: str) -> Path:
     raise SpecError(f"prior {name!r}: no such file and no shipped prior (shipped: {known})")
 
 
-def load_prior(name: str = "population") -> Prior:
+def load_prior(name: str) -> Prior:
     """Read and resolve a prior TOML (module docstring); SpecError names file and field."""
     from ..io import read_toml
     from ..model.params import read_subjects

@@ -114,7 +114,7 @@ class _Problem:
                                    self.noise_px, self.onset_ms)
 
 
-def tempered_smc(frames: np.ndarray, fs_hz: float, *, prior: str = "population",
+def tempered_smc(frames: np.ndarray, fs_hz: float, *, prior: str = "population_perfold",
                  particles: int = 512, moves: int = 5, ess_fraction: float = 0.5,
                  onset_ms: tuple[float, float] = (20.0, 80.0), seed: int = 0,
                  max_steps: int = 200, log: Callable[[str], None] | None = None
