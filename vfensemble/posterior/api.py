@@ -201,9 +201,9 @@ def posterior(waveform: Any, *, estimator: str | Estimator = "auto",
     """The posterior of (Q_lr, Q_ap) and the class for a `Waveform` (or (data, fs_hz)):
     `samples` draws, HDRs at `levels`. `estimator` "auto" takes the shipped one trained
     under `prior` for the waveform's frame rate and length (`select_estimator`; under
-    `population`: population at 2000 Hz and 512 frames or more, clip30 at 3000-8000 Hz and
-    30 frames or more; under `population_perfold`: population_perfold at 2000 Hz and 512
-    frames or more). Refuses
+    `population_perfold`, the default: population_perfold at 2000 Hz and 512 frames or
+    more, clip30_perfold at 3000-8000 Hz and 30 frames or more; under `population`:
+    population and clip30 alike). Refuses
     (WaveformError, one line) a waveform no estimator was trained for (`check_supported`)
     or whose amplitude or f0 lies outside the training population's 0.1-99.9 % range."""
     if isinstance(waveform, tuple):

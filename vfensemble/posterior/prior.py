@@ -186,7 +186,8 @@ class Prior:
 
 
 def prior_path(name: str) -> Path:
-    """The TOML of `name`: a file, or a prior shipped in the package (`population`)."""
+    """The TOML of `name`: a file, or a prior shipped in the package (`population_perfold`,
+    `population`)."""
     p = Path(name)
     if p.is_file():
         return p

@@ -1,11 +1,12 @@
 """Camera settings an estimator is trained for: what a recording holds (frame rate, frames,
 noise, probes along the glottis) and which features are read from it.
 
-`population` is the shipped estimator's (`data/priors/population.toml`'s camera: 2000
-frames/s, 512 frames, 1 px); `clip30` the real-clip setting (30 consecutive frames at a
-frame rate drawn log-uniformly over 3000-8000 frames/s, as BAGLS clips hold, read by the
-clip features of `observe.clip_features`); the `rec_*` settings vary one thing at a time
-around the population's camera for "what a recording must hold" (docs/posterior.md).
+`population` is the 256 ms estimators' (the shipped priors' camera: 2000 frames/s, 512
+frames, 1 px); `clip30` the real-clip setting of `clip30_perfold` and `clip30` (30
+consecutive frames at a frame rate drawn log-uniformly over 3000-8000 frames/s, as BAGLS
+clips hold, read by the clip features of `observe.clip_features`); the `rec_*` settings
+vary one thing at a time around the population's camera for "what a recording must hold"
+(docs/posterior.md).
 
 Every setting sees the same simulated patients (`tools/simulate_settings.py`: one
 trajectory per member at `FINE_HZ`, every setting's camera on it); the camera's own draws
