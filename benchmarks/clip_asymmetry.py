@@ -1,5 +1,6 @@
-"""Why real clips read as pathology under the clip estimator (docs/posterior.md, section
-8): the left/right asymmetry of the edges the segmentation extracts from real BAGLS clips,
+"""Why real clips read as pathology under a clip estimator (docs/posterior.md, section 8).
+
+The left/right asymmetry of the edges the segmentation extracts from real BAGLS clips,
 beside that of the simulated patients the estimator (`--estimator`, default
 `clip30_perfold`) was trained on, and its posterior of the real clips after removing,
 in turn, what the glottal axis and the folds' left/right difference put into the waveform.
