@@ -15,7 +15,7 @@ draws, each run's particles, the truth).
 
     python benchmarks/smc_check.py [--twins C_healthy_2,C_nodule_1,...] [--runs 3]
         [--particles 256] [--moves 3] [--patients 0] [--patient-seed 11]
-        [--prior population_perfold]    # the shipped results: --prior population
+        [--prior population_perfold]    # smc_check.json, _512: --prior population
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from vfensemble.kernels import init
 from vfensemble.model.params import params_from_mapping
 from vfensemble.plane.classify import CANONICAL_CLASSES
 from vfensemble.posterior import posterior
+from vfensemble.posterior.api import PRIORS
 from vfensemble.posterior.estimator import credibility
 from vfensemble.posterior.likelihood import edge_log_likelihood, pixel_cm
 from vfensemble.posterior.smc import EDGES_FS_HZ, tempered_smc
@@ -184,9 +185,10 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--particles", type=int, default=256)
     ap.add_argument("--moves", type=int, default=3)
-    ap.add_argument("--prior", default="population_perfold",
-                    help="the prior of both the SMC and the amortized posterior (the "
-                         "shipped smc_check*.json: population)")
+    ap.add_argument("--prior", default=PRIORS[0],
+                    help="the prior of both the SMC and the amortized posterior "
+                         "(smc_check.json, smc_check_512.json: population; "
+                         "smc_check_perfold.json: population_perfold)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/smc_check.json")
     ap.add_argument("--figure", type=Path, default=ROOT / "docs/smc_check.png")
     a = ap.parse_args()

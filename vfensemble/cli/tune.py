@@ -175,10 +175,9 @@ def tune(
     region_method: RegionMethod = typer.Option(
         RegionMethod.posterior, "--region-method", help="posterior: the amortized posterior "
         "of the plane under the shipped population prior (--prior; docs/posterior.md; "
-        "seconds), with "
-        "the profile region only where its predictive check fails or the waveform is not "
-        "one it supports; profile: the prior-free profile-likelihood region (minutes); "
-        "both: the two side by side (report, summary and tuning.rrd)."),
+        "seconds), with the profile region only where its predictive check fails or the "
+        "waveform is not one it supports; profile: the prior-free profile-likelihood region "
+        "(minutes); both: the two side by side (report, summary and tuning.rrd)."),
     prior: PriorName = typer.Option(
         PriorName.population_perfold, "--prior", help="The posterior's population prior: "
         "population_perfold (each Appendix A set's shape along the glottis, per fold) or "

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from . import latent
+from .api import PRIORS
 from .likelihood import edge_log_likelihood, pixel_cm
 from .prior import Prior, load_prior
 
@@ -114,7 +115,7 @@ class _Problem:
                                    self.noise_px, self.onset_ms)
 
 
-def tempered_smc(frames: np.ndarray, fs_hz: float, *, prior: str = "population_perfold",
+def tempered_smc(frames: np.ndarray, fs_hz: float, *, prior: str = PRIORS[0],
                  particles: int = 512, moves: int = 5, ess_fraction: float = 0.5,
                  onset_ms: tuple[float, float] = (20.0, 80.0), seed: int = 0,
                  max_steps: int = 200, log: Callable[[str], None] | None = None
